@@ -221,11 +221,13 @@ def build_humanoid_spec(cfg: HumanoidConfig | None = None) -> mujoco.MjSpec:
 
     torso = pelvis.add_body(name="torso", pos=np.array([0, 0, _DM["root_to_chest"] * s]))
     ball(torso, "chest")
+    site(torso, "chest", (0, 0, 0))
     zc, r = _DM["chest_sphere"]
     sphere(torso, "torso", (0, 0, zc * s), r, _mass(cfg, "torso"))
 
     head = torso.add_body(name="head", pos=np.array([0, 0, _DM["chest_to_neck"] * s]))
     ball(head, "neck")
+    site(head, "neck", (0, 0, 0))
     zc, r = _DM["head_sphere"]
     sphere(head, "head", (0, 0, zc * s), r, _mass(cfg, "head"))
     site(head, "head", (0, 0, zc * s))
@@ -279,9 +281,7 @@ def build_humanoid_spec(cfg: HumanoidConfig | None = None) -> mujoco.MjSpec:
         capsule(fore, f"{side}_forearm", *_DM["forearm_capsule"], _mass(cfg, "forearm"))
         site(fore, f"{side}_elbow", (0, 0, 0))
 
-        hand = fore.add_body(
-            name=f"{side}_hand", pos=np.array([0, 0, -_DM["elbow_to_wrist"] * s])
-        )
+        hand = fore.add_body(name=f"{side}_hand", pos=np.array([0, 0, -_DM["elbow_to_wrist"] * s]))
         sphere(hand, f"{side}_hand", (0, 0, 0), _DM["hand_sphere"], _mass(cfg, "hand"))
         site(hand, f"{side}_wrist", (0, 0, 0))
 
