@@ -290,7 +290,7 @@ def build_humanoid_spec(cfg: HumanoidConfig | None = None) -> mujoco.MjSpec:
         g = cfg.gains_for(j.name)
         axes = np.eye(3) if j.kind == skeleton.BALL else np.eye(1)
         suffixes = ("x", "y", "z") if j.kind == skeleton.BALL else ("",)
-        for axis, suffix in zip(axes, suffixes):
+        for axis, suffix in zip(axes, suffixes, strict=True):
             name = f"{j.name}_{suffix}" if suffix else j.name
             act = spec.add_actuator(name=name, target=j.name)
             act.trntype = mujoco.mjtTrn.mjTRN_JOINT
@@ -302,6 +302,30 @@ def build_humanoid_spec(cfg: HumanoidConfig | None = None) -> mujoco.MjSpec:
             act.forcerange = np.array([-g.torque_limit, g.torque_limit])
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
 
+    # --- sensors -------------------------------------------------------------
+    # Whole-body CoM and its velocity, and per body "is it touching anything"
+    # (the world is the only thing it can touch). These make the sensory
+    # quantities of the paper available from batched rollouts (sensordata).
+    spec.add_sensor(
+        name="com",
+        type=mujoco.mjtSensor.mjSENS_SUBTREECOM,
+        objtype=mujoco.mjtObj.mjOBJ_BODY,
+        objname="pelvis",
+    )
+    spec.add_sensor(
+        name="com_vel",
+        type=mujoco.mjtSensor.mjSENS_SUBTREELINVEL,
+        objtype=mujoco.mjtObj.mjOBJ_BODY,
+        objname="pelvis",
+    )
+    for body in skeleton.BODY_NAMES:
+        spec.add_sensor(
+            name=f"contact_{body}",
+            type=mujoco.mjtSensor.mjSENS_CONTACT,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            objname=body,
+            intprm=[1, 0, 1],  # data = found, reduce = none, num = 1
+        )
     return spec
 
 

@@ -1,0 +1,110 @@
+"""``terrain-runner bench``: humanoid simulation throughput on this machine.
+
+Measures physics steps per second for the same workload (the humanoid
+balancing on the floor under noisy PD targets, with contacts) three ways, in
+one run: a plain Python ``mj_step`` loop, the batched rollout on 1 thread, and
+the batched rollout on all threads. Reports medians over repeats and the
+batched/1-thread ratio, and writes them to JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import mujoco
+import numpy as np
+
+from terrain_runner.character.humanoid import build_humanoid_model
+from terrain_runner.sim.rollout import BatchRollout, default_threads
+from terrain_runner.sim.simulation import make_state, pd_targets
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", metavar="FILE", help="write the results to this JSON file")
+    p.add_argument("--nsim", type=int, default=64, help="simulations per batch (default 64)")
+    p.add_argument("--nstep", type=int, default=500, help="steps per simulation (default 500)")
+    p.add_argument("--repeats", type=int, default=5, help="timed repeats; medians are reported")
+    p.add_argument("--threads", type=int, default=None, help="threads for the batched run (default: all cores)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def workload(model: mujoco.MjModel, nsim: int, nstep: int, rng: np.random.Generator):
+    """Start states and PD targets: standing, with noisy velocities and targets."""
+    q0 = model.qpos0.copy()
+    states = np.stack([make_state(model, q0, rng.normal(0.0, 0.2, model.nv)) for _ in range(nsim)])
+    base = pd_targets(q0)
+    # smooth noise: random targets held for 50 ms each
+    hold = 25
+    knots = rng.normal(0.0, 0.15, (nsim, -(-nstep // hold), model.nu))
+    ctrl = base + np.repeat(knots, hold, axis=1)[:, :nstep]
+    return states, ctrl
+
+
+def _median_rate(fn, steps: int, repeats: int) -> float:
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        rates.append(steps / (time.perf_counter() - t0))
+    return float(np.median(rates))
+
+
+def measure(*, nsim: int = 64, nstep: int = 500, repeats: int = 5, threads: int | None = None, seed: int = 0) -> dict:
+    model = build_humanoid_model()
+    rng = np.random.default_rng(seed)
+    states, ctrl = workload(model, nsim, nstep, rng)
+    threads = default_threads() if threads is None else threads
+    one = BatchRollout(model, nthread=1)
+    many = BatchRollout(model, nthread=threads)
+    one.rollout(states[:2], ctrl[:2, :10])  # warm up (allocations)
+    many.rollout(states, ctrl[:, :10])
+
+    # plain Python loop over mj_step, on a slice of the workload
+    d = mujoco.MjData(model)
+    n_py = max(1, nsim // 8)
+
+    def py_loop():
+        for i in range(n_py):
+            mujoco.mj_setState(model, d, states[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+            for k in range(nstep):
+                d.ctrl[:] = ctrl[i, k]
+                mujoco.mj_step(model, d)
+
+    rate_py = _median_rate(py_loop, n_py * nstep, repeats)
+    rate_1 = _median_rate(lambda: one.rollout(states, ctrl), nsim * nstep, repeats)
+    rate_n = _median_rate(lambda: many.rollout(states, ctrl), nsim * nstep, repeats)
+    return {
+        "steps_per_s_1thread": rate_1,
+        "steps_per_s_batched": rate_n,
+        "threads": threads,
+        "ratio": rate_n / rate_1,
+        "steps_per_s_python_loop": rate_py,
+        "realtime_factor_1thread": rate_1 * model.opt.timestep,
+        "timestep_s": model.opt.timestep,
+        "nsim": nsim,
+        "nstep": nstep,
+        "repeats": repeats,
+        "statistic": "median",
+        "mujoco": mujoco.__version__,
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "python": platform.python_version(),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.nsim < 1 or args.nstep < 1 or args.repeats < 1:
+        raise SystemExit("terrain-runner bench: --nsim, --nstep and --repeats must be >= 1")
+    res = measure(nsim=args.nsim, nstep=args.nstep, repeats=args.repeats, threads=args.threads, seed=args.seed)
+    print(f"python mj_step loop : {res['steps_per_s_python_loop']:10.0f} steps/s")
+    print(f"batched, 1 thread   : {res['steps_per_s_1thread']:10.0f} steps/s "
+          f"({res['realtime_factor_1thread']:.0f}x real time)")
+    print(f"batched, {res['threads']} threads  : {res['steps_per_s_batched']:10.0f} steps/s")
+    print(f"ratio batched/1-thread: {res['ratio']:.2f}  (medians of {res['repeats']})")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+        print(f"wrote {args.json}")
+    return 0
