@@ -314,6 +314,23 @@ def test_load_clip_dispatch(tmp_path):
         play.load_clip(tmp_path / "c.xyz")
 
 
+def test_load_clip_without_the_motion_stage_entry_point(tmp_path, monkeypatch):
+    real = play._optional
+    monkeypatch.setattr(
+        play, "_optional", lambda m: None if m == "terrain_runner.motion.load" else real(m)
+    )
+    clip = play.load_clip(tiny_deepmimic(tmp_path / "c.txt"))
+    assert clip.n_frames == 12 and clip.loop
+    clip.save(tmp_path / "c.npz")
+    assert np.allclose(play.load_clip(tmp_path / "c.npz").qpos, clip.qpos)
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(InputError, match="other.npz"):
+        play.load_clip(tmp_path / "other.npz")
+    (tmp_path / "c.xyz").write_text("?")
+    with pytest.raises(InputError, match="unknown clip format"):
+        play.load_clip(tmp_path / "c.xyz")
+
+
 def test_play_writes_video_and_strip(gl, tmp_path, capsys):
     clip = tiny_deepmimic(tmp_path / "walk.txt")
     out = tmp_path / "walk.mp4"

@@ -75,9 +75,11 @@ def load_clip(
 ) -> MotionClip:
     """Read a clip of any supported format onto our skeleton.
 
-    Keypoint tracks (BVH, keypoint and LAAS ``.npz``) are retargeted by IK;
-    a box obstacle that a keypoint file carries ends up in
-    ``clip.meta["obstacle"]`` (``center_xyz``, ``size_xyz``, m).
+    Uses :func:`terrain_runner.motion.load.load_clip` (the motion stage's one
+    entry point: DeepMimic foot clean-up, retargeting, cache) when it exists
+    and ``cfg`` is the default character, else reads the file here. A box
+    obstacle that a keypoint file carries ends up in ``clip.meta["obstacle"]``
+    (``center_xyz``, ``size_xyz``, m), for playback to show.
 
     Args:
       path: the clip file.
@@ -88,8 +90,27 @@ def load_clip(
       InputError: the file is missing, of an unknown format, or needs a loader
         that is not installed; ClipError (an InputError) when it is malformed.
     """
-    cfg = cfg or HumanoidConfig()
     p = require_file(path)
+    loader = _optional("terrain_runner.motion.load")
+    if loader is not None and hasattr(loader, "load_clip") and cfg in (None, HumanoidConfig()):
+        try:
+            clip = loader.load_clip(p, clip=take)
+        except InputError as e:
+            if take is not None or "clips" not in e.message:
+                raise
+            raise InputError(p, f"{e.message} (pick one with --take)") from None
+    else:
+        clip = _load_clip_here(p, cfg or HumanoidConfig(), take)
+    if "obstacle" not in clip.meta:
+        box = _keypoint_file_box(p)
+        if box is not None:
+            obstacle = {"center_xyz": list(box[0]), "size_xyz": list(box[1])}
+            clip = clip.replace(meta={**clip.meta, "obstacle": obstacle})
+    return clip
+
+
+def _load_clip_here(p: str, cfg: HumanoidConfig, take: str | None) -> MotionClip:
+    """Fallback of :func:`load_clip` without :mod:`terrain_runner.motion.load`."""
     ext = os.path.splitext(p)[1].lower()
     if ext in (".txt", ".json"):
         from terrain_runner.motion.deepmimic import load_deepmimic
@@ -103,6 +124,22 @@ def load_clip(
             raise InputError(p, "BVH clips need terrain_runner.motion.bvh, which is not available")
         return _retarget(bvh.load_bvh_track(p, target_height=cfg.height), p)
     raise InputError(p, f"unknown clip format {ext or '(no extension)'!r}: {_FORMATS}")
+
+
+def _keypoint_file_box(p: str) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """The box of a generated keypoint ``.npz`` in our world frame, if it has one."""
+    if not p.lower().endswith(".npz"):
+        return None
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if "keypoint_names" not in z.files or "obstacle_center_xyz" not in z.files:
+                return None
+    except (OSError, ValueError, zipfile.BadZipFile):
+        return None
+    kp = _optional("terrain_runner.motion.keypoint_files")
+    if kp is None or not hasattr(kp, "load_keypoint_npz"):
+        return None
+    return _track_box(kp.load_keypoint_npz(p).meta.get("obstacle"))
 
 
 def _load_npz(p: str, cfg: HumanoidConfig, take: str | None) -> MotionClip:
@@ -137,8 +174,7 @@ def _retarget(track, p: str) -> MotionClip:
     """A KeypointTrack -> MotionClip by :func:`terrain_runner.motion.retarget.retarget_track`.
 
     The track is already scaled to our character. A box in the track's
-    ``meta["obstacle"]`` supports contacts during retargeting and is kept in
-    the clip's meta, so that playback can show it.
+    ``meta["obstacle"]`` supports the contacts.
     """
     rt = _optional("terrain_runner.motion.retarget")
     fn = getattr(rt, "retarget_track", None) if rt is not None else None
@@ -152,9 +188,7 @@ def _retarget(track, p: str) -> MotionClip:
         return fn(track)
     from terrain_runner.motion.contacts import SurfaceBox
 
-    clip = fn(track, obstacles=[SurfaceBox(center=box[0], size=box[1])])
-    meta = {**clip.meta, "obstacle": {"center_xyz": list(box[0]), "size_xyz": list(box[1])}}
-    return clip.replace(meta=meta)
+    return fn(track, obstacles=[SurfaceBox(center=box[0], size=box[1])])
 
 
 def _track_box(obstacle) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
