@@ -237,8 +237,53 @@ class MotionClip:
         frames.append(cur[:1])
         return self.replace(
             qpos=np.concatenate(frames),
-            loop=n_cycles == 1,
+            loop=True,
             source=f"{self.source} [looped x{n_cycles}]",
+        )
+
+    def shift_phase(self, frames: int) -> MotionClip:
+        """A loop started ``frames`` frames later: frames ``s..T-1``, then ``0..s`` carried on."""
+        if not self.loop:
+            raise ClipError(self.source or None, "shift_phase needs a looping clip")
+        s = int(frames) % (self.n_frames - 1)
+        if s == 0:
+            return self
+        step = cycle_transform(self.qpos)
+        q = np.concatenate([self.qpos[s:-1], step(self.qpos[: s + 1])])
+        return self.replace(qpos=q, source=f"{self.source} [phase +{s} frames]")
+
+    def symmetric_cycle(self, *, half_frames: int | None = None) -> MotionClip:
+        """A left/right symmetric two-step cycle built from the clip's first step.
+
+        The first half (``half_frames`` intervals, default half the clip) is
+        turned to face +x on average; its end is bent (the mismatch spread
+        linearly over it) onto the mirror image of its first frame, carried
+        forward by the step's displacement; the second step is the mirror
+        image of the first. The result loops, runs straight, and its half
+        cycles close on each other under mirroring, which is what a cyclic
+        reference with mirrored feedback needs (§3, ``ALGORITHMS.md``
+        "loop seam").
+        """
+        n = half_frames if half_frames is not None else (self.n_frames - 1) // 2
+        if not 2 <= n <= self.n_frames - 1:
+            raise ClipError(self.source or None, f"half_frames {n} out of range")
+        half = np.array(self.qpos[: n + 1])
+        # face +x on average, starting at the origin in y
+        mean_yaw = float(np.mean(np.unwrap(quat.yaw(half[:, 3:7]))))
+        half = _transform_root(half, quat.yaw_quat(-mean_yaw), np.zeros(2), pivot=half[0, :2])
+        step_x = half[-1, 0] - half[0, 0]
+        # the end of the first step must be the mirror of its start, moved forward
+        target = skeleton.mirror_qpos(half[0])
+        target[0] = half[0, 0] + step_x
+        target[1] = -half[0, 1]
+        half = _bend_to(half, target)
+        second = skeleton.mirror_qpos(half)
+        second[:, 0] += step_x
+        qpos = np.concatenate([half[:-1], second])
+        return self.replace(
+            qpos=qpos,
+            loop=True,
+            source=f"{self.source} [symmetric cycle from frames 0-{n}]",
         )
 
     # -- files ----------------------------------------------------------------
@@ -328,15 +373,18 @@ def closed_cycle(qpos: np.ndarray) -> np.ndarray:
     root displacement and heading change) is spread linearly over the cycle.
     """
     q = np.array(qpos, float)
-    T = len(q)
-    first = q[0]
-    last = q[-1]
+    first, last = q[0], q[-1]
     dyaw = quat.yaw(last[3:7]) - quat.yaw(first[3:7])
     rot = quat.yaw_quat(dyaw)
     target = _transform_root(first[None], rot, last[:2] - first[:2], pivot=first[:2])[0]
     target[2] = first[2]
-    w = np.linspace(0.0, 1.0, T)
-    # the desired end pose is `target`; the clip ends at `last`. Add w * (target - last).
+    return _bend_to(q, target)
+
+
+def _bend_to(q: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Frames ``q`` with ``w(t) * (target - q[-1])`` added, w rising 0 -> 1: ends on target."""
+    w = np.linspace(0.0, 1.0, len(q))
+    last = q[-1]
     fix = np.empty_like(q)
     fix[:, 0:3] = q[:, 0:3] + w[:, None] * (target[0:3] - last[0:3])
     for i in HINGE_QPOS:
