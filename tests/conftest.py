@@ -34,9 +34,23 @@ def deepmimic_frames(n: int = 20, dt: float = 1 / 30, speed: float = 1.0) -> lis
             return [np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)]
 
         ident = [1.0, 0.0, 0.0, 0.0]
-        fr = [dt, *root, *ident, *ident, *ident,
-              *qx(0.4 * np.sin(ph)), -0.3 - 0.2 * np.sin(ph), *ident, *qx(-0.3 * np.sin(ph)), 0.4,
-              *qx(-0.4 * np.sin(ph)), -0.3 + 0.2 * np.sin(ph), *ident, *qx(0.3 * np.sin(ph)), 0.4]
+        fr = [
+            dt,
+            *root,
+            *ident,
+            *ident,
+            *ident,
+            *qx(0.4 * np.sin(ph)),
+            -0.3 - 0.2 * np.sin(ph),
+            *ident,
+            *qx(-0.3 * np.sin(ph)),
+            0.4,
+            *qx(-0.4 * np.sin(ph)),
+            -0.3 + 0.2 * np.sin(ph),
+            *ident,
+            *qx(0.3 * np.sin(ph)),
+            0.4,
+        ]
         frames.append([float(v) for v in fr])
     return frames
 

@@ -13,11 +13,15 @@ def test_skeleton_matches_model(model):
     for j in skeleton.JOINTS:
         mj = model.joint(j.name)
         assert mj.qposadr[0] == j.qpos_adr and mj.dofadr[0] == j.qvel_adr
-        want = mujoco.mjtJoint.mjJNT_BALL if j.kind == skeleton.BALL else mujoco.mjtJoint.mjJNT_HINGE
+        want = (
+            mujoco.mjtJoint.mjJNT_BALL if j.kind == skeleton.BALL else mujoco.mjtJoint.mjJNT_HINGE
+        )
         assert mj.type[0] == want
         for k in range(j.nv):
             assert model.actuator_trnid[j.ctrl_adr + k, 0] == mj.id
-            np.testing.assert_array_equal(model.actuator_gear[j.ctrl_adr + k, :3][: j.nv], np.eye(j.nv)[k])
+            np.testing.assert_array_equal(
+                model.actuator_gear[j.ctrl_adr + k, :3][: j.nv], np.eye(j.nv)[k]
+            )
 
 
 def test_height_mass_and_physics_options(model):

@@ -2,14 +2,13 @@ import json
 
 import numpy as np
 import pytest
+from conftest import MOCAP, deepmimic_frames, needs_mocap
 
 from terrain_runner.character import skeleton
 from terrain_runner.errors import ClipError, InputError
 from terrain_runner.motion import quat
 from terrain_runner.motion.clip import MotionClip, blend
 from terrain_runner.motion.deepmimic import load_deepmimic
-
-from conftest import MOCAP, deepmimic_frames, needs_mocap
 
 
 @pytest.fixture
@@ -46,7 +45,9 @@ def test_resample_and_cut(clip):
     assert r.duration == pytest.approx(clip.duration)
     np.testing.assert_allclose(r.qpos[0], clip.qpos[0], atol=1e-12)
     np.testing.assert_allclose(r.qpos[-1], clip.qpos[-1], atol=1e-12)
-    np.testing.assert_allclose(r.qpos[3], clip.qpos[1], atol=1e-9)  # 90 fps frame 3 == 30 fps frame 1
+    np.testing.assert_allclose(
+        r.qpos[3], clip.qpos[1], atol=1e-9
+    )  # 90 fps frame 3 == 30 fps frame 1
     c = clip.cut(0.1, 0.3)
     assert c.n_frames == 7 and not c.loop
     np.testing.assert_allclose(c.qpos[0], clip.qpos[3])
@@ -149,7 +150,9 @@ def test_deepmimic_errors_name_file_and_line(tmp_path):
     frames[3] = frames[3][:40]
     p = tmp_path / "bad.txt"
     # one frame a line: frame i is on line i + 2
-    p.write_text('{"Loop": "none", "Frames": [\n' + ",\n".join(json.dumps(f) for f in frames) + "\n]}")
+    p.write_text(
+        '{"Loop": "none", "Frames": [\n' + ",\n".join(json.dumps(f) for f in frames) + "\n]}"
+    )
     with pytest.raises(ClipError) as e:
         load_deepmimic(p)
     assert str(e.value) == f"{p}:5: frame 3 has 40 values, expected 44"
@@ -164,5 +167,7 @@ def test_deepmimic_errors_name_file_and_line(tmp_path):
 def test_real_run_clip_is_upright_and_runs():
     c = load_deepmimic(MOCAP / "deepmimic" / "humanoid3d_run.txt")
     assert c.loop and c.duration == pytest.approx(0.8, abs=0.01)
-    assert 3.4 < c.mean_speed() < 4.0  # README: about 3.56 m/s at DeepMimic scale; ours is 1.05x larger
+    assert (
+        3.4 < c.mean_speed() < 4.0
+    )  # README: about 3.56 m/s at DeepMimic scale; ours is 1.05x larger
     assert 0.75 < c.root_pos[:, 2].min() and c.root_pos[:, 2].max() < 1.0

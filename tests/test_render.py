@@ -290,15 +290,6 @@ def test_playback_clip_loops_to_the_requested_length(tmp_path):
     assert play.frame_times(1.0, 30).shape == (31,)
 
 
-def test_clip_pd_targets_match_the_sim_stage(tmp_path):
-    from terrain_runner.motion.deepmimic import load_deepmimic
-
-    clip = load_deepmimic(tiny_deepmimic(tmp_path / "c.txt"))
-    ours = play.clip_pd_targets(clip.qpos, clip.qvel(), kd_ratio=0.1)
-    fn, _ = play._pd_target_fn()
-    assert np.allclose(fn(clip.qpos, clip.qvel(), kd_ratio=0.1), ours)
-
-
 def test_load_clip_dispatch(tmp_path):
     from terrain_runner.motion.deepmimic import load_deepmimic
 
@@ -314,21 +305,16 @@ def test_load_clip_dispatch(tmp_path):
         play.load_clip(tmp_path / "c.xyz")
 
 
-def test_load_clip_without_the_motion_stage_entry_point(tmp_path, monkeypatch):
-    real = play._optional
-    monkeypatch.setattr(
-        play, "_optional", lambda m: None if m == "terrain_runner.motion.load" else real(m)
-    )
-    clip = play.load_clip(tiny_deepmimic(tmp_path / "c.txt"))
-    assert clip.n_frames == 12 and clip.loop
-    clip.save(tmp_path / "c.npz")
-    assert np.allclose(play.load_clip(tmp_path / "c.npz").qpos, clip.qpos)
-    np.savez(tmp_path / "other.npz", x=np.zeros(3))
-    with pytest.raises(InputError, match="other.npz"):
-        play.load_clip(tmp_path / "other.npz")
-    (tmp_path / "c.xyz").write_text("?")
-    with pytest.raises(InputError, match="unknown clip format"):
-        play.load_clip(tmp_path / "c.xyz")
+def test_play_shipped_clip_writes_json_report(tmp_path):
+    out = tmp_path / "run.json"
+    assert main(["play", "run", "--simulate", "--seconds", "1.6", "--json", str(out)]) == 0
+    import json
+
+    rep = json.loads(out.read_text())
+    assert rep["clip"] == "run" and rep["loop"] and rep["simulated"]
+    assert 3.0 < rep["mean_speed_mps"] < 4.5
+    # open loop, no feedback: the run falls within a cycle or two
+    assert rep["fell"] and 0.1 < rep["fell_at_s"] < 1.6
 
 
 def test_play_writes_video_and_strip(gl, tmp_path, capsys):
@@ -354,7 +340,7 @@ def test_play_simulate(gl, tmp_path, capsys):
     assert main(args) == 0
     assert len(read_video(out)) == 11
     assert strip.is_file()
-    assert "PD targets from" in capsys.readouterr().err
+    assert "open loop" in capsys.readouterr().err
 
 
 def test_simulate_clip_starts_at_the_clip(tmp_path):

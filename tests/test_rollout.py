@@ -11,7 +11,9 @@ from terrain_runner.sim.simulation import make_state, pd_targets
 @pytest.fixture
 def inputs(model):
     rng = np.random.default_rng(0)
-    states = np.stack([make_state(model, model.qpos0, rng.normal(0, 0.3, model.nv)) for _ in range(5)])
+    states = np.stack(
+        [make_state(model, model.qpos0, rng.normal(0, 0.3, model.nv)) for _ in range(5)]
+    )
     ctrl = pd_targets(model.qpos0) + rng.normal(0, 0.2, (5, 120, model.nu))
     return states, ctrl
 

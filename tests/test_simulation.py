@@ -123,7 +123,18 @@ def test_facing_frame_removes_heading(model):
     mujoco.mj_forward(model, d)
     b = sensors_from_data(model, d, stance=0)
     assert b.heading == pytest.approx(a.heading + yaw)
-    for f in ("root_height", "root_vel", "root_orient", "root_angvel", "com", "com_vel", "d_stance", "feet", "hands", "head"):
+    for f in (
+        "root_height",
+        "root_vel",
+        "root_orient",
+        "root_angvel",
+        "com",
+        "com_vel",
+        "d_stance",
+        "feet",
+        "hands",
+        "head",
+    ):
         np.testing.assert_allclose(getattr(b, f), getattr(a, f), atol=1e-9, err_msg=f)
 
 
@@ -133,10 +144,19 @@ def test_sensors_are_vectorized():
     np.testing.assert_allclose(to_facing(heading, v), [[1, 0, 0], [1, 0, 0]], atol=1e-12)
     T = 4
     qpos = np.tile(np.r_[0, 0, 0.9, 1, 0, 0, 0, np.zeros(36)], (T, 1))
-    sites = {n: np.zeros((T, 3)) for n in ("right_ankle", "left_ankle", "right_wrist", "left_wrist", "head")}
+    sites = {
+        n: np.zeros((T, 3))
+        for n in ("right_ankle", "left_ankle", "right_wrist", "left_wrist", "head")
+    }
     sites["left_ankle"][:] = [0, 0.1, 0]
-    s = compute_sensors(qpos, np.zeros((T, 34)), np.tile([0, 0, 1.0], (T, 1)), np.zeros((T, 3)), sites,
-                        stance=np.array([0, 1, 0, 1]))
+    s = compute_sensors(
+        qpos,
+        np.zeros((T, 34)),
+        np.tile([0, 0, 1.0], (T, 1)),
+        np.zeros((T, 3)),
+        sites,
+        stance=np.array([0, 1, 0, 1]),
+    )
     np.testing.assert_allclose(s.d_stance[1], [0, 0.1, -1.0])
     np.testing.assert_allclose(s.d_stance[0], [0, 0.0, -1.0])
 

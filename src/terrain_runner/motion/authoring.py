@@ -41,5 +41,7 @@ def smooth_lateral_com(clip: MotionClip, *, harmonics: int = 1) -> MotionClip:
     smooth = np.append(smooth, smooth[0]) + trend
     q = np.array(clip.qpos)
     q[:, :2] += (smooth - y)[:, None] * lateral[None]
-    edited = clip.replace(qpos=q, source=f"{clip.source} [lateral CoM smoothed, {harmonics} harmonic(s)]")
+    edited = clip.replace(
+        qpos=q, source=f"{clip.source} [lateral CoM smoothed, {harmonics} harmonic(s)]"
+    )
     return cleanup_clip(edited)

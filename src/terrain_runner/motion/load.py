@@ -105,6 +105,30 @@ def _npz_kind(path: str) -> str:
     )
 
 
+def shipped_clips() -> dict[str, str]:
+    """Reference clips shipped with the package: name -> file.
+
+    They are computed from public clips (retargeted onto our character, feet
+    pinned) by ``python -m terrain_runner.motion.shipped``; see its docstring.
+    """
+    folder = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "clips")
+    if not os.path.isdir(folder):
+        return {}
+    return {
+        os.path.splitext(f)[0]: os.path.join(folder, f)
+        for f in sorted(os.listdir(folder))
+        if f.endswith(".npz")
+    }
+
+
+def shipped_clip_path(spec: str | os.PathLike) -> str | None:
+    """The file of a shipped clip named ``spec`` (a bare name such as ``run``), else None."""
+    s = os.fspath(spec)
+    if os.sep in s or "." in s or os.path.exists(s):
+        return None
+    return shipped_clips().get(s)
+
+
 def resolve(spec: str | os.PathLike, *, clip: str | None = None) -> Source:
     """Find the format of a file (``"file.npz:clip"`` names a clip inside a file).
 
@@ -114,6 +138,9 @@ def resolve(spec: str | os.PathLike, *, clip: str | None = None) -> Source:
     """
     path, named = split_clip_name(spec)
     clip = clip if clip is not None else named
+    shipped = shipped_clip_path(path)
+    if shipped is not None:
+        return Source(shipped, CLIP_NPZ, None)
     p = require_file(path)
     ext = os.path.splitext(p)[1].lower()
     if ext == ".txt":

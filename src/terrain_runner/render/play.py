@@ -24,23 +24,22 @@ vault's) is added to the flat scene.
 from __future__ import annotations
 
 import argparse
-import importlib
+import json
 import math
 import os
 import sys
 import time
-import zipfile
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from terrain_runner.character import skeleton
-from terrain_runner.character.humanoid import HumanoidConfig, add_floor, build_humanoid_spec
-from terrain_runner.errors import InputError, RenderError, SimulationError, require_file
-from terrain_runner.motion import quat
+from terrain_runner.character.humanoid import HumanoidConfig
+from terrain_runner.errors import InputError, RenderError, SimulationError
 from terrain_runner.motion.clip import MotionClip
+from terrain_runner.sim.features import contact_sensor_slice
+from terrain_runner.sim.simulation import Simulation, pd_targets
 
 #: A looping clip plays for whole cycles lasting at least this long (s) unless --seconds.
 MIN_LOOP_SECONDS = 3.0
@@ -51,144 +50,25 @@ _FORMATS = "expected .txt/.json (DeepMimic), .npz (MotionClip or keypoints) or .
 
 
 # ---------------------------------------------------------------------------
-# optional modules of other pipeline stages
-# ---------------------------------------------------------------------------
-
-
-def _optional(module: str):
-    """Import ``module`` if it exists, else None (the stage has not landed)."""
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as e:
-        if e.name and module.startswith(e.name):
-            return None
-        raise
-
-
-# ---------------------------------------------------------------------------
 # clips
 # ---------------------------------------------------------------------------
 
 
-def load_clip(
-    path: str | os.PathLike, *, cfg: HumanoidConfig | None = None, take: str | None = None
-) -> MotionClip:
-    """Read a clip of any supported format onto our skeleton.
+def load_clip(path: str | os.PathLike, *, take: str | None = None) -> MotionClip:
+    """Read a clip of any supported format (or a shipped clip's name) onto our skeleton.
 
-    Uses :func:`terrain_runner.motion.load.load_clip` (the motion stage's one
-    entry point: DeepMimic foot clean-up, retargeting, cache) when it exists
-    and ``cfg`` is the default character, else reads the file here. A box
-    obstacle that a keypoint file carries ends up in ``clip.meta["obstacle"]``
+    :func:`terrain_runner.motion.load.load_clip` does the work; a box obstacle
+    that a keypoint file carries ends up in ``clip.meta["obstacle"]``
     (``center_xyz``, ``size_xyz``, m), for playback to show.
-
-    Args:
-      path: the clip file.
-      cfg: our character (its height scales retargeted tracks).
-      take: the clip's name inside a multi-clip file (LAAS ``.npz``).
-
-    Raises:
-      InputError: the file is missing, of an unknown format, or needs a loader
-        that is not installed; ClipError (an InputError) when it is malformed.
     """
-    p = require_file(path)
-    loader = _optional("terrain_runner.motion.load")
-    if loader is not None and hasattr(loader, "load_clip") and cfg in (None, HumanoidConfig()):
-        try:
-            clip = loader.load_clip(p, clip=take)
-        except InputError as e:
-            if take is not None or "clips" not in e.message:
-                raise
-            raise InputError(p, f"{e.message} (pick one with --take)") from None
-    else:
-        clip = _load_clip_here(p, cfg or HumanoidConfig(), take)
-    if "obstacle" not in clip.meta:
-        box = _keypoint_file_box(p)
-        if box is not None:
-            obstacle = {"center_xyz": list(box[0]), "size_xyz": list(box[1])}
-            clip = clip.replace(meta={**clip.meta, "obstacle": obstacle})
-    return clip
+    from terrain_runner.motion import load
 
-
-def _load_clip_here(p: str, cfg: HumanoidConfig, take: str | None) -> MotionClip:
-    """Fallback of :func:`load_clip` without :mod:`terrain_runner.motion.load`."""
-    ext = os.path.splitext(p)[1].lower()
-    if ext in (".txt", ".json"):
-        from terrain_runner.motion.deepmimic import load_deepmimic
-
-        return load_deepmimic(p, cfg)
-    if ext == ".npz":
-        return _load_npz(p, cfg, take)
-    if ext == ".bvh":
-        bvh = _optional("terrain_runner.motion.bvh")
-        if bvh is None or not hasattr(bvh, "load_bvh_track"):
-            raise InputError(p, "BVH clips need terrain_runner.motion.bvh, which is not available")
-        return _retarget(bvh.load_bvh_track(p, target_height=cfg.height), p)
-    raise InputError(p, f"unknown clip format {ext or '(no extension)'!r}: {_FORMATS}")
-
-
-def _keypoint_file_box(p: str) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
-    """The box of a generated keypoint ``.npz`` in our world frame, if it has one."""
-    if not p.lower().endswith(".npz"):
-        return None
     try:
-        with np.load(p, allow_pickle=False) as z:
-            if "keypoint_names" not in z.files or "obstacle_center_xyz" not in z.files:
-                return None
-    except (OSError, ValueError, zipfile.BadZipFile):
-        return None
-    kp = _optional("terrain_runner.motion.keypoint_files")
-    if kp is None or not hasattr(kp, "load_keypoint_npz"):
-        return None
-    return _track_box(kp.load_keypoint_npz(p).meta.get("obstacle"))
-
-
-def _load_npz(p: str, cfg: HumanoidConfig, take: str | None) -> MotionClip:
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            keys = set(z.files)
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise InputError(p, f"not a readable .npz file ({e})") from None
-    if {"qpos", "header"} <= keys:
-        return MotionClip.load(p)
-    kp = _optional("terrain_runner.motion.keypoint_files")
-    if "joint_names" in keys and kp is not None and hasattr(kp, "load_laas_npz"):
-        try:
-            track = kp.load_laas_npz(p, take, target_height=cfg.height)
-        except InputError as e:
-            if take is not None:
-                raise
-            raise InputError(p, f"{e.message} (pick one with --take)") from None
-        return _retarget(track, p)
-    if "keypoint_names" in keys and kp is not None and hasattr(kp, "load_keypoint_npz"):
-        return _retarget(kp.load_keypoint_npz(p, target_height=cfg.height), p)
-    if kp is None:
-        why = (
-            "keypoint .npz files need terrain_runner.motion.keypoint_files, which is not available"
-        )
-    else:
-        why = "expected 'qpos'/'header' (MotionClip), 'keypoint_names' or 'joint_names' arrays"
-    raise InputError(p, f"not a clip file: {why}")
-
-
-def _retarget(track, p: str) -> MotionClip:
-    """A KeypointTrack -> MotionClip by :func:`terrain_runner.motion.retarget.retarget_track`.
-
-    The track is already scaled to our character. A box in the track's
-    ``meta["obstacle"]`` supports the contacts.
-    """
-    rt = _optional("terrain_runner.motion.retarget")
-    fn = getattr(rt, "retarget_track", None) if rt is not None else None
-    if not callable(fn):
-        raise InputError(
-            p, "this clip needs terrain_runner.motion.retarget, which is not available"
-        )
-    box = _track_box(track.meta.get("obstacle"))
-    print(f"retargeting {p} ({track.n_frames} frames) ...", file=sys.stderr)
-    if box is None:
-        return fn(track)
-    from terrain_runner.motion.contacts import SurfaceBox
-
-    return fn(track, obstacles=[SurfaceBox(center=box[0], size=box[1])])
+        return load.load_clip(path, clip=take)
+    except InputError as e:
+        if take is None and "clips" in e.message and str(path).lower().endswith(".npz"):
+            raise InputError(e.path, f"{e.message} (pick one with --take)") from None
+        raise
 
 
 def _track_box(obstacle) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
@@ -245,23 +125,14 @@ class Scene:
 def build_scene_spec(course: str | None, *, cfg: HumanoidConfig | None = None) -> Scene:
     """The scene: ``course`` (a shipped course's name or a YAML file) or flat ground.
 
-    Courses come from :mod:`terrain_runner.world`; without it, flat ground is
-    the humanoid and :func:`~terrain_runner.character.humanoid.add_floor`.
-
     Raises:
-      InputError: the course cannot be read (CourseError), or ``course`` is
-        given and the world module is not available.
+      CourseError: the course cannot be read.
     """
-    build = _optional("terrain_runner.world.build")
-    courses = _optional("terrain_runner.world.course")
-    if build is None or courses is None or not hasattr(build, "build_scene"):
-        if course is not None:
-            raise InputError(course, "courses need terrain_runner.world, which is not available")
-        spec = build_humanoid_spec(cfg)
-        add_floor(spec, friction=(cfg or HumanoidConfig()).friction)
-        return Scene(spec)
-    c = courses.flat_course() if course is None else courses.get_course(course)
-    spec = build.build_scene(c, humanoid_cfg=cfg)
+    from terrain_runner.world.build import build_scene
+    from terrain_runner.world.course import flat_course, get_course
+
+    c = flat_course() if course is None else get_course(course)
+    spec = build_scene(c, humanoid_cfg=cfg)
     # build_scene lifts the humanoid's standing pose; the clip sets the root itself
     return Scene(spec, ground_z=float(c.ground_height(0.0)), name=c.name)
 
@@ -292,46 +163,6 @@ def add_clip_obstacle(
 # ---------------------------------------------------------------------------
 
 
-def clip_pd_targets(
-    qpos: np.ndarray, qvel: np.ndarray, *, kd_ratio: float | np.ndarray = 0.1
-) -> np.ndarray:
-    """PD targets ``(T, nu)`` that track a clip: ``q̃ + (kd/kp) q̃̇`` per servo.
-
-    Local fallback of ``terrain_runner.sim.simulation.pd_targets``: a ball
-    joint's target is the rotation vector of its quaternion, a hinge's its
-    angle, each plus ``kd_ratio`` times the clip's joint angular velocity.
-
-    Args:
-      qpos: ``(T, 43)`` clip poses.
-      qvel: ``(T, 34)`` clip velocities (``MotionClip.qvel``).
-      kd_ratio: kd/kp, a scalar or ``(nu,)`` per servo.
-    """
-    qpos = np.atleast_2d(qpos)
-    u = np.empty((len(qpos), skeleton.NU))
-    for j in skeleton.JOINTS:
-        if j.kind == skeleton.BALL:
-            u[:, j.ctrl_adr : j.ctrl_adr + 3] = quat.to_rotvec(qpos[:, j.qpos_adr : j.qpos_adr + 4])
-        else:
-            u[:, j.ctrl_adr] = qpos[:, j.qpos_adr]
-    return u + np.asarray(kd_ratio) * np.atleast_2d(qvel)[:, 6:]
-
-
-def _pd_target_fn() -> tuple[Callable[..., np.ndarray], str]:
-    """The PD-target function to use: the sim stage's if it exists, else ours."""
-    sim = _optional("terrain_runner.sim.simulation")
-    fn = getattr(sim, "pd_targets", None) if sim is not None else None
-    if callable(fn):
-        return fn, "terrain_runner.sim.simulation.pd_targets"
-    return clip_pd_targets, "terrain_runner.render.play.clip_pd_targets"
-
-
-def servo_kd_ratio(model: mujoco.MjModel) -> np.ndarray:
-    """``(nu,)`` kd/kp of each position servo of ``model``."""
-    kp = model.actuator_gainprm[:, 0]
-    kv = -model.actuator_biasprm[:, 2]
-    return kv / kp
-
-
 @dataclass(frozen=True)
 class SimulatedPlayback:
     """The outcome of :func:`simulate_clip` at the video frame times.
@@ -339,7 +170,7 @@ class SimulatedPlayback:
     Attributes:
       qpos: ``(n, nq)`` simulated scene poses.
       reference: ``(n, 43)`` clip poses at the same times.
-      fell_at: the first time (s) the root dropped below half its clip height, or None.
+      fell_at: the first time (s) a body other than the feet touched the world, or None.
       targets_from: which function made the PD targets.
     """
 
@@ -354,16 +185,14 @@ def simulate_clip(model: mujoco.MjModel, clip: MotionClip, times: np.ndarray) ->
 
     The character starts at the clip's first pose and velocity; at every
     physics step the servo targets are the clip's pose and velocity there
-    (interpolated), turned into targets by the sim stage's ``pd_targets``
-    (or :func:`clip_pd_targets`). There is no balance feedback, so a long
-    clip usually ends with a fall: that is what this shows.
+    (interpolated) as :func:`~terrain_runner.sim.simulation.pd_targets`
+    makes them. There is no balance feedback, so a long clip usually ends
+    with a fall: that is what this shows.
 
     Raises:
       SimulationError: the state became NaN or exploded.
     """
-    root = model.joint("root")
-    qa, va = int(root.qposadr[0]), int(root.dofadr[0])
-    if model.nu != skeleton.NU:
+    if model.nu != skeleton.NU or model.joint("root").qposadr[0] != 0:
         raise SimulationError(f"the scene has {model.nu} servos, expected {skeleton.NU}")
     dt = model.opt.timestep
     n_steps = int(round(times[-1] / dt)) if len(times) else 0
@@ -373,38 +202,34 @@ def simulate_clip(model: mujoco.MjModel, clip: MotionClip, times: np.ndarray) ->
     ref_q = clip.sample(step_t)
     clip_v = clip.qvel()
     ref_v = np.stack([np.interp(step_t, clip.times, clip_v[:, i]) for i in range(skeleton.NV)], 1)
-    fn, source = _pd_target_fn()
-    kd = servo_kd_ratio(model)
-    if source.startswith("terrain_runner.sim") and np.allclose(kd, kd[0]):
-        ctrl = fn(ref_q, ref_v, kd_ratio=float(kd[0]))
-    elif source.startswith("terrain_runner.sim"):  # per-servo ratios: add the lead ourselves
-        ctrl = fn(ref_q) + kd * ref_v[:, 6:]
-    else:
-        ctrl = fn(ref_q, ref_v, kd_ratio=kd)
+    kd = -model.actuator_biasprm[:, 2] / model.actuator_gainprm[:, 0]
+    ctrl = pd_targets(ref_q, ref_v, kd_ratio=float(kd[0]))
 
-    data = mujoco.MjData(model)
-    data.qpos[qa : qa + skeleton.NQ] = clip.qpos[0]
-    data.qvel[va : va + skeleton.NV] = clip_v[0]
-    mujoco.mj_forward(model, data)
+    sim = Simulation(model)
+    # a fall: any body but the feet touches the world
+    body_contact = contact_sensor_slice(model)
+    not_feet = np.array([b not in skeleton.FOOT_BODIES for b in skeleton.BODY_NAMES])
+    qpos0 = model.qpos0.copy()
+    qpos0[: skeleton.NQ] = clip.qpos[0]
+    qvel0 = np.zeros(model.nv)
+    qvel0[: skeleton.NV] = clip_v[0]
+    sim.reset(qpos0, qvel0)
     frame_step = np.round(times / dt).astype(int)
     out = np.empty((len(times), model.nq))
     fell_at = None
     k = 0
     for i in range(n_steps + 1):
         while k < len(times) and frame_step[k] == i:
-            out[k] = data.qpos
+            out[k] = sim.data.qpos
             k += 1
-        if fell_at is None and data.qpos[qa + 2] < 0.5 * ref_q[i, 2]:
-            fell_at = float(data.time)
+        if fell_at is None and sim.data.sensordata[body_contact][not_feet].any():
+            fell_at = sim.time
         if i == n_steps:
             break
-        data.ctrl[:] = ctrl[i]
-        mujoco.mj_step(model, data)
-        if not (np.isfinite(data.qpos).all() and np.abs(data.qvel).max() < 1e3):
-            raise SimulationError(f"the simulation blew up at t = {data.time:.3f} s")
-    out[k:] = data.qpos  # rounding at the very end
+        sim.step(ctrl[i])
+    out[k:] = sim.data.qpos  # rounding at the very end
     return SimulatedPlayback(
-        qpos=out, reference=clip.sample(times), fell_at=fell_at, targets_from=source
+        qpos=out, reference=clip.sample(times), fell_at=fell_at, targets_from="pd_targets"
     )
 
 
@@ -447,6 +272,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="OUT.png",
         help="film strip of every Nth frame (default: VIDEO with .png)",
     )
+    p.add_argument(
+        "--json", metavar="OUT.json", help="write a JSON report of the clip (and simulation)"
+    )
     p.add_argument("--viewer", action="store_true", help="open the interactive MuJoCo viewer")
     p.add_argument("--fps", type=_positive, default=30.0, help="video frame rate (default 30)")
     p.add_argument(
@@ -474,9 +302,11 @@ def _has_display() -> bool:
 def run(args: argparse.Namespace) -> int:
     cfg = HumanoidConfig()
     # cheap checks first: input, outputs, display
-    clip = load_clip(args.clip, cfg=cfg, take=args.take)
-    if not args.video and not args.viewer:
-        raise InputError(args.clip, "nothing to do: give --video OUT.mp4 and/or --viewer")
+    clip = load_clip(args.clip, take=args.take)
+    if not args.video and not args.viewer and not args.json:
+        raise InputError(
+            args.clip, "nothing to do: give --video OUT.mp4, --json OUT.json or --viewer"
+        )
     if args.viewer and not _has_display():
         raise RenderError(
             "--viewer needs a display, and neither $DISPLAY nor $WAYLAND_DISPLAY is set "
@@ -485,11 +315,13 @@ def run(args: argparse.Namespace) -> int:
     strip_path = args.strip
     if args.video and strip_path is None:
         strip_path = os.path.splitext(args.video)[0] + ".png"
-    for out in (args.video, strip_path):
+    for out in (args.video, strip_path, args.json):
         if out:
             parent = os.path.dirname(os.path.abspath(out))
-            if not os.path.isdir(parent):
-                raise InputError(out, f"cannot write here: no directory {parent}")
+            try:
+                os.makedirs(parent, exist_ok=True)
+            except OSError as e:
+                raise InputError(out, f"cannot write here: {e.strerror}") from None
 
     played = playback_clip(clip, args.seconds)
     duration = args.seconds if args.seconds is not None else played.duration
@@ -511,12 +343,35 @@ def run(args: argparse.Namespace) -> int:
     qa = int(physics.joint("root").qposadr[0])
 
     # the poses to show
+    report = {
+        "clip": clip.name or str(args.clip),
+        "source": clip.source,
+        "course": scene.name,
+        "frames": clip.n_frames,
+        "duration_s": clip.duration,
+        "loop": clip.loop,
+        "mean_speed_mps": clip.mean_speed(),
+        "played_s": float(times[-1]) if len(times) else 0.0,
+        "simulated": bool(args.simulate),
+    }
     if args.simulate:
+        t0 = time.perf_counter()
         sim = simulate_clip(physics, played, times)
+        wall = time.perf_counter() - t0
         qpos, ghost = sim.qpos, sim.reference
-        note = f"PD targets from {sim.targets_from}"
-        note += f"; fell at {sim.fell_at:.2f} s" if sim.fell_at is not None else "; did not fall"
-        print(f"simulate: {note}", file=sys.stderr)
+        err = np.linalg.norm(sim.qpos[:, :2] - sim.reference[:, :2], axis=1)
+        report.update(
+            {
+                "controller": "open loop: clip pose as PD targets, no feedback",
+                "fell": sim.fell_at is not None,
+                "fell_at_s": sim.fell_at,
+                "max_root_drift_m": float(err.max()),
+                "sim_wall_s": wall,
+                "realtime_factor": report["played_s"] / wall if wall > 0 else None,
+            }
+        )
+        note = f"fell at {sim.fell_at:.2f} s" if sim.fell_at is not None else "did not fall"
+        print(f"simulate: open loop (no feedback yet): {note}", file=sys.stderr)
     else:
         ref = played.sample(times)
         qpos = np.tile(physics.qpos0, (len(times), 1))
@@ -527,6 +382,12 @@ def run(args: argparse.Namespace) -> int:
         _write_video(args, scene.spec, cfg, qpos, ghost, times, strip_path)
     if args.viewer:
         _run_viewer(scene.spec, cfg, qpos, ghost, args)
+    if args.json:
+        report["video"] = args.video
+        report["strip"] = strip_path if args.video else None
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2)
+        print(f"wrote {args.json}", file=sys.stderr)
     return 0
 
 

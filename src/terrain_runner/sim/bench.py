@@ -27,7 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nsim", type=int, default=64, help="simulations per batch (default 64)")
     p.add_argument("--nstep", type=int, default=500, help="steps per simulation (default 500)")
     p.add_argument("--repeats", type=int, default=5, help="timed repeats; medians are reported")
-    p.add_argument("--threads", type=int, default=None, help="threads for the batched run (default: all cores)")
+    p.add_argument(
+        "--threads", type=int, default=None, help="threads for the batched run (default: all cores)"
+    )
     p.add_argument("--seed", type=int, default=0)
 
 
@@ -52,7 +54,9 @@ def _median_rate(fn, steps: int, repeats: int) -> float:
     return float(np.median(rates))
 
 
-def measure(*, nsim: int = 64, nstep: int = 500, repeats: int = 5, threads: int | None = None, seed: int = 0) -> dict:
+def measure(
+    *, nsim: int = 64, nstep: int = 500, repeats: int = 5, threads: int | None = None, seed: int = 0
+) -> dict:
     model = build_humanoid_model()
     rng = np.random.default_rng(seed)
     states, ctrl = workload(model, nsim, nstep, rng)
@@ -97,10 +101,14 @@ def measure(*, nsim: int = 64, nstep: int = 500, repeats: int = 5, threads: int 
 def run(args: argparse.Namespace) -> int:
     if args.nsim < 1 or args.nstep < 1 or args.repeats < 1:
         raise SystemExit("terrain-runner bench: --nsim, --nstep and --repeats must be >= 1")
-    res = measure(nsim=args.nsim, nstep=args.nstep, repeats=args.repeats, threads=args.threads, seed=args.seed)
+    res = measure(
+        nsim=args.nsim, nstep=args.nstep, repeats=args.repeats, threads=args.threads, seed=args.seed
+    )
     print(f"python mj_step loop : {res['steps_per_s_python_loop']:10.0f} steps/s")
-    print(f"batched, 1 thread   : {res['steps_per_s_1thread']:10.0f} steps/s "
-          f"({res['realtime_factor_1thread']:.0f}x real time)")
+    print(
+        f"batched, 1 thread   : {res['steps_per_s_1thread']:10.0f} steps/s "
+        f"({res['realtime_factor_1thread']:.0f}x real time)"
+    )
     print(f"batched, {res['threads']} threads  : {res['steps_per_s_batched']:10.0f} steps/s")
     print(f"ratio batched/1-thread: {res['ratio']:.2f}  (medians of {res['repeats']})")
     if args.json:

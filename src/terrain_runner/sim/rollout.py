@@ -167,7 +167,9 @@ def _first_repeat(qpos: np.ndarray) -> np.ndarray:
     return first
 
 
-def rollout_loop(model: mujoco.MjModel, initial_state: np.ndarray, ctrl: np.ndarray) -> RolloutResult:
+def rollout_loop(
+    model: mujoco.MjModel, initial_state: np.ndarray, ctrl: np.ndarray
+) -> RolloutResult:
     """The same rollout as :class:`BatchRollout`, as a plain Python ``mj_step`` loop.
 
     The reference the batched path is tested against, bit for bit.

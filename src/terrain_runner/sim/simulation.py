@@ -71,7 +71,9 @@ def make_state(
     return get_state(model, d)
 
 
-def split_state(model: mujoco.MjModel, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def split_state(
+    model: mujoco.MjModel, states: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(..., nstate)`` full-physics states -> (time, qpos, qvel)."""
     s = np.asarray(states)
     t = s[..., 0]
@@ -115,7 +117,9 @@ def joint_rotations(ctrl: np.ndarray) -> np.ndarray:
     u = np.asarray(ctrl, float)
     q = np.empty(u.shape[:-1] + (skeleton.NQ - 7,))
     for j in _BALLS:
-        q[..., j.qpos_adr - 7 : j.qpos_adr - 3] = quat.from_rotvec(u[..., j.ctrl_adr : j.ctrl_adr + 3])
+        q[..., j.qpos_adr - 7 : j.qpos_adr - 3] = quat.from_rotvec(
+            u[..., j.ctrl_adr : j.ctrl_adr + 3]
+        )
     for j in _HINGES:
         q[..., j.qpos_adr - 7] = u[..., j.ctrl_adr]
     return q

@@ -18,7 +18,9 @@ from terrain_runner.character.humanoid import HumanoidConfig, build_humanoid_mod
 from terrain_runner.sim.simulation import Simulation, pd_targets
 
 
-def standing_test(*, seconds: float = 5.0, cfg: HumanoidConfig | None = None, sample_every: float = 0.5) -> dict:
+def standing_test(
+    *, seconds: float = 5.0, cfg: HumanoidConfig | None = None, sample_every: float = 0.5
+) -> dict:
     """Simulate standing; return the root height series and the verdict."""
     cfg = cfg or HumanoidConfig()
     model = build_humanoid_model(cfg)
@@ -28,7 +30,7 @@ def standing_test(*, seconds: float = 5.0, cfg: HumanoidConfig | None = None, sa
     u = pd_targets(q0, kd_ratio=cfg.kd_ratio)
     nstep = int(round(seconds / model.opt.timestep))
     every = max(1, int(round(sample_every / model.opt.timestep)))
-    times, heights, head, others = [0.0], [float(sim.data.qpos[2])], [], set()
+    times, heights, others = [0.0], [float(sim.data.qpos[2])], set()
     for k in range(1, nstep + 1):
         sim.step(u)
         others |= sim.bodies_in_contact() - set(skeleton.FOOT_BODIES)
@@ -47,8 +49,10 @@ def standing_test(*, seconds: float = 5.0, cfg: HumanoidConfig | None = None, sa
         "final_head_height_m": head_z,
         "horizontal_drift_m": drift,
         "non_foot_contacts": sorted(others),
-        "gains": {k: {"kp": g.kp, "kd": g.kp * cfg.kd_ratio, "torque_limit": g.torque_limit}
-                  for k, g in cfg.gains.items()},
+        "gains": {
+            k: {"kp": g.kp, "kd": g.kp * cfg.kd_ratio, "torque_limit": g.torque_limit}
+            for k, g in cfg.gains.items()
+        },
         "passed": passed,
     }
 
@@ -68,9 +72,11 @@ def run(args: argparse.Namespace) -> int:
     print("  t (s)   root height (m)")
     for t, h in zip(res["times_s"], res["root_height_m"], strict=True):
         print(f"  {t:5.2f}   {h:.4f}")
-    print(f"max root height change {100 * res['max_root_height_change_m']:.1f} cm, "
-          f"head at {res['final_head_height_m']:.3f} m, drift {100 * res['horizontal_drift_m']:.1f} cm, "
-          f"non-foot contacts: {res['non_foot_contacts'] or 'none'}")
+    print(
+        f"max root height change {100 * res['max_root_height_change_m']:.1f} cm, "
+        f"head at {res['final_head_height_m']:.3f} m, drift {100 * res['horizontal_drift_m']:.1f} cm, "
+        f"non-foot contacts: {res['non_foot_contacts'] or 'none'}"
+    )
     print("PASS: stands under PD alone" if res["passed"] else "FAIL: did not hold the pose")
     if args.json:
         with open(args.json, "w") as f:
