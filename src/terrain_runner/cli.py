@@ -27,6 +27,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "stand": ("terrain_runner.sim.stand", "standing test: hold a neutral pose under PD alone"),
     "bench": ("terrain_runner.sim.bench", "measure humanoid steps/s, 1 thread and batched"),
+    "track": (
+        "terrain_runner.tracking.track",
+        "SAMCON: open-loop controls that reproduce a skill's clip",
+    ),
+    "evaluate": (
+        "terrain_runner.tracking.evaluate",
+        "measure a skill stage's result (--stage track)",
+    ),
 }
 
 

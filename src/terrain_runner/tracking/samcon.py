@@ -71,6 +71,12 @@ class SamconConfig:
       sigma_min: floor of the spread (rad).
       sampling: "uniform" or "gaussian".
       diversity: a parent keeps at most ``diversity * n_s / n_parents`` children.
+      select_by: in passes after the first, rank samples by their lineage's
+        summed cost ("cumulative": a beam search around the best path, which
+        can then beat the protected best path on its own measure) or by this
+        fragment's cost alone ("fragment", the original greedy SAMCON). The
+        first pass is always greedy: ranking whole paths from zero keeps
+        lineages that start well and then fall.
       sampled_joints: joints whose targets are perturbed.
       eval_fractions: points in a fragment (fractions of it) where the cost is taken.
       fall_height: root height (m) below which a sample has fallen.
@@ -83,14 +89,15 @@ class SamconConfig:
     n_samples: int = 1000
     n_saved: int = 100
     n_passes: int = 4
-    sigma: float = 0.2
+    sigma: float = 0.4
     sigma_scale: dict[str, float] = field(default_factory=dict)
     sigma_decay: float = 0.6
     sigma_min: float = 0.02
     sampling: str = "uniform"
-    diversity: float = 2.0
+    diversity: float = 5.0
+    select_by: str = "cumulative"
     sampled_joints: tuple[str, ...] = DEFAULT_SAMPLED_JOINTS
-    eval_fractions: tuple[float, ...] = (0.5, 1.0)
+    eval_fractions: tuple[float, ...] = (1.0,)
     fall_height: float = 0.35
     fragment_duration: float = 0.1
     seed: int = 0
@@ -102,6 +109,10 @@ class SamconConfig:
             raise ValueError("need 1 <= n_saved <= n_samples")
         if self.n_passes < 1:
             raise ValueError("n_passes must be >= 1")
+        if self.select_by not in ("cumulative", "fragment"):
+            raise ValueError(
+                f"select_by must be 'cumulative' or 'fragment', got {self.select_by!r}"
+            )
         if self.sampling not in ("uniform", "gaussian"):
             raise ValueError(f"sampling must be 'uniform' or 'gaussian', got {self.sampling!r}")
         bad = set(self.sampled_joints) - set(skeleton.JOINT_NAMES)
@@ -353,6 +364,7 @@ class Samcon:
         n = cfg.n_samples
         parent = np.arange(n) % m
         delta = self._draw(n, mean_k, spread)
+        delta[:m] = mean_k  # each saved state also tries the mean itself
         start = ps.states[parent]
         prev = ps.last[parent]
         if prot is not None:  # the protected sample: the best path so far
@@ -374,7 +386,10 @@ class Samcon:
             ps.prot_state = res.end_state[n]
             ps.prot_costs.append(float(cost[n]))
             ps.prot_cum += float(cost[n])
-        keep = self._select(cost_s, parent, m)
+        path_cost = ps.cum[parent] + cost_s
+        # the first pass is greedy; later ones rank whole paths (see select_by)
+        by_path = cfg.select_by == "cumulative" and p > 0
+        keep = self._select(path_cost if by_path else cost_s, parent, m)
         if len(keep) == 0:
             raise TrackingFailed(f"every sample fell in fragment {k} of pass {p}")
         ps.states = end[keep]
@@ -497,11 +512,11 @@ class Samcon:
             p = self.pass_index
             k = 0 if self.current is None else self.current.k
             cost = self.step_fragment()
-            if progress is not None:
-                progress(p, k, cost)
             if self.current is None or time.perf_counter() - last_save >= checkpoint_every:
                 self.save_checkpoint()
                 last_save = time.perf_counter()
+            if progress is not None:
+                progress(p, k, cost)
         assert self.best is not None
         return self.best
 
