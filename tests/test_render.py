@@ -406,3 +406,118 @@ def test_play_bvh(gl, tmp_path):
     args = ["play", str(MOCAP / "cmu" / "127_08_run.bvh"), "--video", str(out), "--quiet"]
     assert main([*args, "--seconds", "0.3", "--width", str(W), "--height", str(H)]) == 0
     assert len(read_video(out)) == 10
+
+
+# ---------------------------------------------------------------------------
+# play a skill folder (the tracking artifact)
+# ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def skill_folder(tmp_path_factory):
+    """A tiny tracking artifact without SAMCON: 0.4 s of the walk, zero offsets, on flat."""
+    from terrain_runner.motion.load import load_clip
+    from terrain_runner.sim.simulation import make_state
+    from terrain_runner.tracking import artifact
+    from terrain_runner.tracking.reference import build_reference
+    from terrain_runner.tracking.track import scene_model
+
+    folder = tmp_path_factory.mktemp("skills") / "walk"
+    model = scene_model("flat")
+    ref = build_reference(load_clip("walk").cut(0, 0.4), dt=model.opt.timestep)
+    start = make_state(model, ref.qpos[0], ref.qvel[0])
+    ctrl = ref.ctrl[:-1]
+    rep = artifact.replay(model, start, ctrl, ref.fragment_steps)
+    artifact.save_tracking(
+        folder,
+        {
+            "start_state": start,
+            "deltas": np.zeros((ref.n_fragments, skeleton.NU)),
+            "ctrl": ctrl,
+            "ref_qpos": ref.qpos,
+            "ref_qvel": ref.qvel,
+            "sim_qpos": rep.qpos,
+            "sim_qvel": rep.qvel,
+            "sim_contacts": rep.contacts,
+            "frame_states": rep.frame_states,
+            "fragment_cost": np.zeros(ref.n_fragments),
+        },
+    )
+    artifact.write_stage(folder, "track", {"config": {"course": "flat"}})
+    return folder, rep, ref
+
+
+def test_skill_playback_samples_the_simulation_with_the_clip_as_ghost(skill_folder):
+    folder, rep, ref = skill_folder
+    pb = play.load_skill_playback(folder)
+    assert pb.skill == "walk" and pb.course == "flat" and not pb.replayed
+    assert pb.duration == pytest.approx(0.4)
+    times = play.frame_times(pb.duration, 30)
+    qpos, ghost = pb.frames(times)
+    assert qpos.shape == (13, rep.qpos.shape[1]) and ghost.shape == (13, skeleton.NQ)
+    step = np.round(times / pb.dt).astype(int)  # 30 fps from the 500 Hz grid
+    assert np.array_equal(qpos, rep.qpos[step]) and np.array_equal(ghost, ref.qpos[step])
+    # a fall is a body other than the feet touching the world
+    contacts = np.zeros_like(rep.contacts)
+    contacts[:, skeleton.BODY_NAMES.index(skeleton.FOOT_BODIES[0])] = 1
+    contacts[100:, skeleton.BODY_NAMES.index("pelvis")] = 1
+    fallen = play.SkillPlayback(**{**pb.__dict__, "contacts": contacts})
+    assert fallen.fell_at() == pytest.approx(100 * pb.dt) and fallen.fell_at(0.1) is None
+
+
+def test_play_skill_folder_writes_video_strip_and_report(gl, skill_folder, tmp_path, capsys):
+    folder, rep, ref = skill_folder
+    out, rep_json = tmp_path / "walk.mp4", tmp_path / "walk.json"
+    args = ["play", str(folder), "--video", str(out), "--json", str(rep_json), "--fps", "20"]
+    args += ["--ghost-offset", "1.0", "--width", str(W), "--height", str(H), "--quiet"]
+    assert main(args) == 0
+    frames = read_video(out)
+    assert len(frames) == 9 and frames[0].shape == (H, W, 3)  # 0.4 s at 20 fps
+    assert frames[0].std() > 5
+    import imageio.v2 as imageio
+
+    assert imageio.imread(tmp_path / "walk.png").shape == (H, 9 * (W // 2) + 8 * 4, 3)
+    report = json.loads(rep_json.read_text())
+    assert report["skill"] == "walk" and report["course"] == "flat"
+    assert report["duration_s"] == pytest.approx(0.4) and report["frames"] == 9
+    assert not report["replayed"] and report["replay_matches"] is None
+    not_feet = [i for i, b in enumerate(skeleton.BODY_NAMES) if b not in skeleton.FOOT_BODIES]
+    assert report["fell"] == bool(rep.contacts[:, not_feet].any())
+    drift = np.linalg.norm(rep.qpos[:, :2] - ref.qpos[:, :2], axis=1).max()
+    assert report["max_root_drift_m"] == pytest.approx(drift)
+    assert "wrote" in capsys.readouterr().err
+
+
+def test_play_skill_folder_replay_matches(skill_folder, tmp_path, capsys):
+    folder, _, _ = skill_folder
+    out = tmp_path / "r.json"
+    assert main(["play", str(folder), "--replay", "--json", str(out)]) == 0
+    assert "bit-identical" in capsys.readouterr().err
+    report = json.loads(out.read_text())
+    assert report["replayed"] and report["replay_matches"] is True
+
+
+def test_play_skill_folder_without_artifact_exits_2(tmp_path, capsys):
+    folder = tmp_path / "untracked"
+    folder.mkdir()
+    (folder / "skill.json").write_text('{"format_version": 1, "skill": "x", "stages": {}}')
+    assert main(["play", str(folder), "--video", str(tmp_path / "o.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert str(folder) in err and "terrain-runner track" in err
+    assert not (tmp_path / "o.mp4").exists()
+
+
+def test_play_skill_folder_replay_reports_a_mismatch(skill_folder, tmp_path, capsys):
+    import shutil
+
+    from terrain_runner.tracking import artifact
+
+    folder = tmp_path / "walk"
+    shutil.copytree(skill_folder[0], folder)
+    arrays = artifact.load_tracking(folder)
+    arrays["sim_qpos"][-1, 0] += 1e-9  # not what the controls give
+    artifact.save_tracking(folder, arrays)
+    assert main(["play", str(folder), "--replay", "--json", str(tmp_path / "r.json")]) == 1
+    assert "DIFFERS" in capsys.readouterr().err
+    assert json.loads((tmp_path / "r.json").read_text())["replay_matches"] is False

@@ -15,6 +15,13 @@ Clip formats, by extension (and content for ``.npz``):
   :mod:`terrain_runner.motion.keypoint_files` and retargeted;
 * ``.bvh``: a BVH take (:func:`terrain_runner.motion.bvh.load_bvh_track`), retargeted.
 
+A skill folder (``skills/<skill>``, holding ``skill.json`` and the tracking
+artifact ``tracking.npz``) plays the *simulated* reference ``sim_qpos`` that
+``terrain-runner track`` stored, on the skill's course, with the clip it
+tracked (``ref_qpos``) as the ghost. ``--replay`` re-simulates the stored
+controls in a fresh model instead (:func:`terrain_runner.tracking.artifact.replay`)
+and says whether the result is bit-identical to ``sim_qpos``.
+
 Retargeting is :func:`terrain_runner.motion.retarget.retarget_track`. Each of
 those modules is imported only when needed; where one is missing, the
 command says so. A box obstacle that a keypoint file carries (the speed
@@ -30,13 +37,14 @@ import os
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from terrain_runner.character import skeleton
 from terrain_runner.character.humanoid import HumanoidConfig
-from terrain_runner.errors import InputError, RenderError, SimulationError
+from terrain_runner.errors import InputError, RenderError, SimulationError, SkillError
 from terrain_runner.motion.clip import MotionClip
 from terrain_runner.sim.features import contact_sensor_slice
 from terrain_runner.sim.simulation import Simulation, pd_targets
@@ -234,6 +242,174 @@ def simulate_clip(model: mujoco.MjModel, clip: MotionClip, times: np.ndarray) ->
 
 
 # ---------------------------------------------------------------------------
+# skill folders: the tracking artifact
+# ---------------------------------------------------------------------------
+
+#: Arrays of ``tracking.npz`` that playback needs.
+_SKILL_ARRAYS = ("start_state", "ctrl", "ref_qpos", "sim_qpos", "sim_contacts", "frame_states")
+
+
+def is_skill_folder(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a directory, so to be played as a skill folder."""
+    return os.path.isdir(path)
+
+
+@dataclass(frozen=True)
+class SkillPlayback:
+    """A skill's tracking artifact, ready to play.
+
+    Attributes:
+      skill: the skill's name (``skill.json``, else the folder's).
+      folder: the skill folder.
+      course: the course it was tracked on (``stages.track.config.course``).
+      dt: physics timestep (s) of the grid the arrays are on.
+      qpos: ``(S, nq)`` simulated reference: the stored ``sim_qpos``, or the replay's.
+      contacts: ``(S, nbody)`` 1 where a body touches the world, for ``qpos``.
+      ref_qpos: ``(S, nq)`` the clip on the same grid.
+      replayed: whether ``qpos`` comes from a fresh replay of the controls.
+      replay_matches: with a replay, whether it is bit-identical to ``sim_qpos``
+        (and ``sim_contacts``); else None.
+      replay_max_diff: with a replay, ``max |qpos - sim_qpos|``; else None.
+    """
+
+    skill: str
+    folder: Path
+    course: str
+    dt: float
+    qpos: np.ndarray
+    contacts: np.ndarray
+    ref_qpos: np.ndarray
+    replayed: bool = False
+    replay_matches: bool | None = None
+    replay_max_diff: float | None = None
+
+    @property
+    def duration(self) -> float:
+        return (len(self.qpos) - 1) * self.dt
+
+    def frames(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(scene qpos, ghost qpos)`` at ``times`` (s): the nearest steps of the grid."""
+        idx = np.clip(np.round(np.asarray(times) / self.dt).astype(int), 0, len(self.qpos) - 1)
+        return self.qpos[idx], self.ref_qpos[idx, : skeleton.NQ]
+
+    def fell_at(self, until: float | None = None) -> float | None:
+        """First time (s) a body other than the feet touches the world, or None."""
+        not_feet = np.array([b not in skeleton.FOOT_BODIES for b in skeleton.BODY_NAMES])
+        n = len(self.contacts) if until is None else int(round(until / self.dt)) + 1
+        hit = np.nonzero(self.contacts[:n, not_feet].any(axis=1))[0]
+        return float(hit[0] * self.dt) if len(hit) else None
+
+    def root_drift(self, until: float | None = None) -> np.ndarray:
+        """``(n,)`` horizontal distance (m) of the simulated root from the clip's, per step."""
+        n = len(self.qpos) if until is None else int(round(until / self.dt)) + 1
+        return np.linalg.norm(self.qpos[:n, :2] - self.ref_qpos[:n, :2], axis=1)
+
+
+def read_skill_course(folder: str | os.PathLike) -> tuple[dict, str]:
+    """A skill folder's ``skill.json`` and the course its track stage ran on.
+
+    Raises:
+      SkillError: the folder has no ``tracking.npz``, or ``skill.json`` no
+        track stage naming its course; both say to run ``terrain-runner track``.
+    """
+    from terrain_runner.tracking import artifact
+
+    folder = Path(folder)
+    if not (folder / artifact.TRACK_FILE).is_file():
+        raise SkillError(
+            folder,
+            f"no tracking artifact ({artifact.TRACK_FILE}) in this folder: "
+            "run `terrain-runner track SKILL` first",
+        )
+    doc = artifact.read_skill_json(folder)
+    stages = doc.get("stages")
+    entry = stages.get("track") if isinstance(stages, dict) else None
+    config = entry.get("config") if isinstance(entry, dict) else None
+    course = config.get("course") if isinstance(config, dict) else None
+    if not isinstance(course, str):
+        raise SkillError(
+            folder / artifact.SKILL_FILE,
+            "no track stage with config.course: run `terrain-runner track SKILL` first",
+        )
+    return doc, course
+
+
+def load_skill_playback(folder: str | os.PathLike, *, replay: bool = False) -> SkillPlayback:
+    """Read a skill folder's tracking artifact (and with ``replay``, re-simulate it).
+
+    The replay simulates the stored controls from the stored start state in a
+    freshly compiled scene of the skill's course, fragment by fragment, as
+    ``terrain-runner track`` did.
+
+    Raises:
+      SkillError: no ``tracking.npz`` (run ``terrain-runner track`` first), no
+        track stage in ``skill.json``, or arrays that do not fit together or
+        the course.
+      CourseError: the skill's course cannot be read.
+    """
+    from terrain_runner.tracking import artifact
+    from terrain_runner.tracking.track import scene_model
+
+    folder = Path(folder)
+    doc, course = read_skill_course(folder)
+    npz = folder / artifact.TRACK_FILE
+    arrays = artifact.load_tracking(folder)
+    missing = [k for k in _SKILL_ARRAYS if k not in arrays]
+    if missing:
+        raise SkillError(npz, f"missing arrays {', '.join(missing)}")
+    model = scene_model(course)
+    sim_q, ref_q, ctrl = arrays["sim_qpos"], arrays["ref_qpos"], arrays["ctrl"]
+    contacts, frame_states = arrays["sim_contacts"], arrays["frame_states"]
+    S = len(sim_q)
+    if model.joint("root").qposadr[0] != 0 or model.nu != skeleton.NU:
+        raise SkillError(npz, f"course {course!r}: the character is not the scene's first body")
+    if sim_q.ndim != 2 or sim_q.shape[1] != model.nq or S < 2:
+        raise SkillError(
+            npz, f"sim_qpos is {sim_q.shape}, expected (steps, {model.nq}) for course {course!r}"
+        )
+    if ref_q.ndim != 2 or ref_q.shape[0] != S or ref_q.shape[1] < skeleton.NQ:
+        raise SkillError(npz, f"ref_qpos is {ref_q.shape}, expected ({S}, {model.nq})")
+    if contacts.shape != (S, len(skeleton.BODY_NAMES)):
+        raise SkillError(
+            npz, f"sim_contacts is {contacts.shape}, expected ({S}, {len(skeleton.BODY_NAMES)})"
+        )
+    if ctrl.shape != (S - 1, model.nu):
+        raise SkillError(npz, f"ctrl is {ctrl.shape}, expected ({S - 1}, {model.nu})")
+    K = len(frame_states) - 1
+    if K < 1 or (S - 1) % K:
+        raise SkillError(npz, f"{K + 1} frame_states do not split {S - 1} steps into fragments")
+    pb = SkillPlayback(
+        skill=str(doc.get("skill") or folder.name),
+        folder=folder,
+        course=course,
+        dt=float(model.opt.timestep),
+        qpos=sim_q,
+        contacts=contacts,
+        ref_qpos=ref_q,
+    )
+    if not replay:
+        return pb
+    rep = artifact.replay(model, arrays["start_state"], ctrl, (S - 1) // K)
+    if rep.qpos.shape != sim_q.shape:
+        raise SkillError(npz, f"the replay has {len(rep.qpos)} steps, sim_qpos {S}")
+    with np.errstate(invalid="ignore"):
+        diff = float(np.nanmax(np.abs(rep.qpos - sim_q)))
+    matches = bool(np.array_equal(rep.qpos, sim_q) and np.array_equal(rep.contacts, contacts))
+    return SkillPlayback(
+        skill=pb.skill,
+        folder=folder,
+        course=course,
+        dt=pb.dt,
+        qpos=rep.qpos,
+        contacts=rep.contacts,
+        ref_qpos=ref_q,
+        replayed=True,
+        replay_matches=matches,
+        replay_max_diff=diff,
+    )
+
+
+# ---------------------------------------------------------------------------
 # command line
 # ---------------------------------------------------------------------------
 
@@ -259,7 +435,11 @@ def _positive(text: str) -> float:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("clip", help="clip file: DeepMimic .txt, MotionClip/keypoint .npz, or .bvh")
+    p.add_argument(
+        "clip",
+        help="clip file (DeepMimic .txt, MotionClip/keypoint .npz, .bvh), a shipped clip's "
+        "name, or a skill folder (skills/SKILL: plays its tracked simulation)",
+    )
     p.add_argument("--course", help="course name or YAML file (default: flat ground)")
     p.add_argument(
         "--simulate",
@@ -289,7 +469,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         metavar="DY",
-        help="with --simulate: shift the ghost sideways by DY m (default 0: overlapping)",
+        help="with --simulate or a skill folder: shift the ghost sideways by DY m "
+        "(default 0: overlapping)",
+    )
+    p.add_argument(
+        "--replay",
+        action="store_true",
+        help="skill folder: re-simulate the stored controls in a fresh model instead of "
+        "showing the stored simulation, and say whether they match (exit 1 if not)",
     )
     p.add_argument("--take", help="which clip of a multi-clip file (LAAS .npz), e.g. sv01")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -299,10 +486,8 @@ def _has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def run(args: argparse.Namespace) -> int:
-    cfg = HumanoidConfig()
-    # cheap checks first: input, outputs, display
-    clip = load_clip(args.clip, take=args.take)
+def _check_outputs(args: argparse.Namespace) -> str | None:
+    """Check that there is something to do and where to write it; the strip's path."""
     if not args.video and not args.viewer and not args.json:
         raise InputError(
             args.clip, "nothing to do: give --video OUT.mp4, --json OUT.json or --viewer"
@@ -322,6 +507,18 @@ def run(args: argparse.Namespace) -> int:
                 os.makedirs(parent, exist_ok=True)
             except OSError as e:
                 raise InputError(out, f"cannot write here: {e.strerror}") from None
+    return strip_path
+
+
+def run(args: argparse.Namespace) -> int:
+    if is_skill_folder(args.clip):
+        return run_skill(args)
+    if args.replay:
+        raise InputError(args.clip, "--replay needs a skill folder (skills/SKILL)")
+    cfg = HumanoidConfig()
+    # cheap checks first: input, outputs, display
+    clip = load_clip(args.clip, take=args.take)
+    strip_path = _check_outputs(args)
 
     played = playback_clip(clip, args.seconds)
     duration = args.seconds if args.seconds is not None else played.duration
@@ -389,6 +586,74 @@ def run(args: argparse.Namespace) -> int:
             json.dump(report, f, indent=2)
         print(f"wrote {args.json}", file=sys.stderr)
     return 0
+
+
+def run_skill(args: argparse.Namespace) -> int:
+    """Play a skill folder's simulated reference, the clip beside it as the ghost."""
+    cfg = HumanoidConfig()
+    folder = Path(args.clip)
+    # cheap checks first: the artifact is there, outputs, display
+    _, course = read_skill_course(folder)
+    if args.course is not None and args.course != course:
+        raise InputError(args.clip, f"--course {args.course}: the skill was tracked on {course!r}")
+    strip_path = _check_outputs(args)
+    t0 = time.perf_counter()
+    pb = load_skill_playback(folder, replay=args.replay)
+    wall = time.perf_counter() - t0
+    if pb.replayed:
+        steps = len(pb.qpos) - 1
+        if pb.replay_matches:
+            verdict = "bit-identical to the stored sim_qpos and sim_contacts"
+        else:
+            verdict = f"DIFFERS from the stored sim_qpos (max |dq| = {pb.replay_max_diff:.3g})"
+        print(
+            f"replay: re-simulated {steps} steps in a fresh model ({wall:.1f} s): {verdict}",
+            file=sys.stderr,
+        )
+    duration = pb.duration if args.seconds is None else min(args.seconds, pb.duration)
+    if args.seconds is not None and args.seconds > pb.duration + 1e-6:
+        print(f"note: the {pb.skill} artifact is {pb.duration:.2f} s long", file=sys.stderr)
+    times = frame_times(duration, args.fps)
+    played_s = float(times[-1])
+    qpos, ghost = pb.frames(times)
+    fell_at = pb.fell_at(played_s)
+    drift = pb.root_drift(played_s)
+    note = f"fell at {fell_at:.2f} s" if fell_at is not None else "did not fall"
+    print(
+        f"{pb.skill} on {pb.course}: {played_s:.2f} s simulated "
+        f"({'replayed' if pb.replayed else 'stored'}), {note}, "
+        f"root drift <= {drift.max():.2f} m",
+        file=sys.stderr,
+    )
+
+    scene = build_scene_spec(pb.course, cfg=cfg)
+    if args.video:
+        _write_video(args, scene.spec, cfg, qpos, ghost, times, strip_path)
+    if args.viewer:
+        _run_viewer(scene.spec, cfg, qpos, ghost, args)
+    if args.json:
+        report = {
+            "skill": pb.skill,
+            "folder": str(folder),
+            "course": pb.course,
+            "duration_s": pb.duration,
+            "played_s": played_s,
+            "fps": args.fps,
+            "frames": len(times),
+            "simulated": True,
+            "replayed": pb.replayed,
+            "replay_matches": pb.replay_matches,
+            "fell": fell_at is not None,
+            "fell_at_s": fell_at,
+            "max_root_drift_m": float(drift.max()),
+            "final_root_drift_m": float(drift[-1]),
+            "video": args.video,
+            "strip": strip_path if args.video else None,
+        }
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2)
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 1 if pb.replay_matches is False else 0
 
 
 def _write_video(args, scene, cfg, qpos, ghost, times, strip_path) -> None:
