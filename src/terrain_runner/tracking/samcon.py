@@ -77,6 +77,11 @@ class SamconConfig:
         fragment's cost alone ("fragment", the original greedy SAMCON). The
         first pass is always greedy: ranking whole paths from zero keeps
         lineages that start well and then fall.
+      recenter: what later passes sample around: "elite" (per fragment, the
+        rank-weighted mean and spread of the offsets of the final saved
+        lineages, as in the 2015 improvements: averaging cancels the random
+        part of the offsets and keeps their systematic part) or "best" (the
+        best path, with the first pass's spread times sigma_decay**p).
       sampled_joints: joints whose targets are perturbed.
       eval_fractions: points in a fragment (fractions of it) where the cost is taken.
       fall_height: root height (m) below which a sample has fallen.
@@ -96,6 +101,7 @@ class SamconConfig:
     sampling: str = "uniform"
     diversity: float = 5.0
     select_by: str = "cumulative"
+    recenter: str = "elite"
     sampled_joints: tuple[str, ...] = DEFAULT_SAMPLED_JOINTS
     eval_fractions: tuple[float, ...] = (1.0,)
     fall_height: float = 0.35
@@ -109,6 +115,8 @@ class SamconConfig:
             raise ValueError("need 1 <= n_saved <= n_samples")
         if self.n_passes < 1:
             raise ValueError("n_passes must be >= 1")
+        if self.recenter not in ("elite", "best"):
+            raise ValueError(f"recenter must be 'elite' or 'best', got {self.recenter!r}")
         if self.select_by not in ("cumulative", "fragment"):
             raise ValueError(
                 f"select_by must be 'cumulative' or 'fragment', got {self.select_by!r}"
@@ -264,6 +272,7 @@ class Samcon:
         self.best: PassResult | None = None
         self.history: list[dict] = []  # one row per finished pass
         self.current: PassState | None = None  # the pass under way
+        self.elite: tuple[np.ndarray, np.ndarray] | None = None  # (K, nu) mean, std of the last pass
         # accounting
         self.core_seconds = 0.0
         self.wall_seconds = 0.0
@@ -271,6 +280,16 @@ class Samcon:
         self.sim_wall_seconds = 0.0
 
     # -- sampling -------------------------------------------------------------
+    def _distribution(self, k: int, p: int) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and spread of fragment k's offsets in pass p."""
+        if self.best is None:
+            return np.zeros(skeleton.NU), self._spread(0)
+        if self.cfg.recenter == "elite" and self.elite is not None:
+            mean, std = self.elite[0][k], self.elite[1][k]
+            floor = np.where(_sigma_vector(self.cfg) > 0, self.cfg.sigma_min, 0.0)
+            return mean, np.maximum(std * (3.0**0.5 if self.cfg.sampling == "uniform" else 1.0), floor)
+        return self.best.deltas[k], self._spread(p)
+
     def _spread(self, p: int) -> np.ndarray:
         s = _sigma_vector(self.cfg) * self.cfg.sigma_decay**p
         return np.where(s > 0, np.maximum(s, self.cfg.sigma_min), 0.0)
@@ -355,8 +374,7 @@ class Samcon:
         ps = self.current
         k, p = ps.k, self.pass_index
         t0w, t0c = time.perf_counter(), time.process_time()
-        spread = self._spread(p)
-        mean_k = np.zeros(skeleton.NU) if self.best is None else self.best.deltas[k]
+        mean_k, spread = self._distribution(k, p)
         prot = None if self.best is None else self.best.deltas
 
         # 1. samples: every saved state gets N / n_s offsets around the mean
@@ -416,6 +434,7 @@ class Samcon:
             seq[k] = ps.deltas[k][i]
             i = int(ps.parents[k][i])
         result = PassResult(deltas=seq, cost=best_cum, fragment_cost=np.array(ps.frag_best))
+        self.elite = self._elite_stats(ps)
         if self.best is not None and np.isfinite(ps.prot_cum) and ps.prot_cum <= best_cum:
             result = PassResult(self.best.deltas.copy(), ps.prot_cum, np.array(ps.prot_costs))
         if self.best is None or result.cost <= self.best.cost:
@@ -431,6 +450,22 @@ class Samcon:
         )
         self.pass_index += 1
         self.current = None
+
+    def _elite_stats(self, ps: PassState) -> tuple[np.ndarray, np.ndarray]:
+        """Rank-weighted mean and std (K, nu) of the offsets of the final saved lineages."""
+        order = np.argsort(ps.cum, kind="stable")
+        n = len(order)
+        w = np.log(n + 0.5) - np.log(np.arange(1, n + 1))  # CMA-ES style rank weights
+        w = np.clip(w, 0, None)
+        w /= w.sum()
+        idx = order.copy()
+        traced = np.empty((n, self.K, skeleton.NU))
+        for k in range(self.K - 1, -1, -1):
+            traced[:, k] = ps.deltas[k][idx]
+            idx = ps.parents[k][idx]
+        mean = np.einsum("i,ikj->kj", w, traced)
+        std = np.sqrt(np.einsum("i,ikj->kj", w, (traced - mean) ** 2))
+        return mean, std
 
     @property
     def done(self) -> bool:
@@ -462,6 +497,8 @@ class Samcon:
         if self.best is not None:
             arrays["best_deltas"] = self.best.deltas
             arrays["best_fragment_cost"] = self.best.fragment_cost
+        if self.elite is not None:
+            arrays["elite_mean"], arrays["elite_std"] = self.elite
         if self.current is not None:
             arrays.update(self.current.arrays())
         tmp = path.with_suffix(".tmp.npz")
@@ -488,6 +525,8 @@ class Samcon:
                     cost=float(header["best_cost"]),
                     fragment_cost=np.array(z["best_fragment_cost"]),
                 )
+            if "elite_mean" in z:
+                self.elite = (np.array(z["elite_mean"]), np.array(z["elite_std"]))
             self.current = (
                 None if header["current"] is None else PassState.load(header["current"], z)
             )
