@@ -17,4 +17,6 @@ samcon:
   n_saved: 100
   n_passes: 3
   sigma: 0.4
-  seed: 0
+  sigma_scale: {chest: 0.5, right_shoulder: 0.5, left_shoulder: 0.5}
+  lookahead: 1
+  seed: 2

@@ -48,6 +48,9 @@ def _edits() -> dict[str, Callable[..., MotionClip]]:
         "smooth_lateral_com": lambda c, **kw: authoring.smooth_lateral_com(c, **kw),
         "ballistic_flight": lambda c, **kw: authoring.ballistic_flight(c, **kw),
         "cleanup": lambda c: _cleanup(c),
+        "face_course": lambda c, **kw: authoring.face_course(c, **kw),
+        "pin_to_course": lambda c, **kw: authoring.pin_to_course(c, **kw),
+        "drop_splice": lambda c, **kw: authoring.drop_splice(c, **kw),
     }
 
 

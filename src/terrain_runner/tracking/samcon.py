@@ -82,6 +82,10 @@ class SamconConfig:
         lineages, as in the 2015 improvements: averaging cancels the random
         part of the offsets and keeps their systematic part) or "best" (the
         best path, with the first pass's spread times sigma_decay**p).
+      lookahead: extra fragments each sample is simulated for (continuing with
+        the mean offsets) before it is ranked, so that selection sees where a
+        sample leads and not only where it is: the cure ALGORITHMS.md suggests
+        for greedy 0.1 s selection. Costs ``1 + lookahead`` times the simulation.
       sampled_joints: joints whose targets are perturbed.
       eval_fractions: points in a fragment (fractions of it) where the cost is taken.
       fall_height: root height (m) below which a sample has fallen.
@@ -102,6 +106,7 @@ class SamconConfig:
     diversity: float = 5.0
     select_by: str = "cumulative"
     recenter: str = "elite"
+    lookahead: int = 1
     sampled_joints: tuple[str, ...] = DEFAULT_SAMPLED_JOINTS
     eval_fractions: tuple[float, ...] = (1.0,)
     fall_height: float = 0.35
@@ -115,6 +120,8 @@ class SamconConfig:
             raise ValueError("need 1 <= n_saved <= n_samples")
         if self.n_passes < 1:
             raise ValueError("n_passes must be >= 1")
+        if self.lookahead < 0:
+            raise ValueError("lookahead must be >= 0")
         if self.recenter not in ("elite", "best"):
             raise ValueError(f"recenter must be 'elite' or 'best', got {self.recenter!r}")
         if self.select_by not in ("cumulative", "fragment"):
@@ -272,7 +279,9 @@ class Samcon:
         self.best: PassResult | None = None
         self.history: list[dict] = []  # one row per finished pass
         self.current: PassState | None = None  # the pass under way
-        self.elite: tuple[np.ndarray, np.ndarray] | None = None  # (K, nu) mean, std of the last pass
+        self.elite: tuple[np.ndarray, np.ndarray] | None = (
+            None  # (K, nu) mean, std of the last pass
+        )
         # accounting
         self.core_seconds = 0.0
         self.wall_seconds = 0.0
@@ -287,7 +296,9 @@ class Samcon:
         if self.cfg.recenter == "elite" and self.elite is not None:
             mean, std = self.elite[0][k], self.elite[1][k]
             floor = np.where(_sigma_vector(self.cfg) > 0, self.cfg.sigma_min, 0.0)
-            return mean, np.maximum(std * (3.0**0.5 if self.cfg.sampling == "uniform" else 1.0), floor)
+            return mean, np.maximum(
+                std * (3.0**0.5 if self.cfg.sampling == "uniform" else 1.0), floor
+            )
         return self.best.deltas[k], self._spread(p)
 
     def _spread(self, p: int) -> np.ndarray:
@@ -307,18 +318,19 @@ class Samcon:
         base = self.ref.ctrl[self.ref.fragment_slice(k)][None]
         return base + prev[:, None, :] * (1 - s) + new[:, None, :] * s
 
-    def _score(self, k: int, res: RolloutResult) -> np.ndarray:
-        """Summed cost at the evaluation points of fragment k; inf for failures and falls."""
+    def _score(self, k: int, res: RolloutResult, offset: int) -> np.ndarray:
+        """Cost at fragment k's evaluation points, for records starting ``offset`` steps
+        before fragment k; inf for blown-up samples."""
         F = self.F
         total = np.zeros(len(res.failed))
         for frac in self.cfg.eval_fractions:
             # sensordata[i] and sites[i] describe the state before step i's
             # integration, i.e. qpos[i - 1]: compare all at step index i.
-            i = max(1, int(round(frac * F)) - 1)
+            i = offset + max(1, int(round(frac * F)) - 1)
             terms = sample_cost(
                 self.cfg.weights,
                 self.ref,
-                k * F + i,
+                k * F + i - offset,
                 qpos=res.qpos[:, i - 1],
                 qvel=res.qvel[:, i - 1],
                 com=res.sensordata[:, i, 0:3],
@@ -326,8 +338,7 @@ class Samcon:
                 sites=res.sites[:, i],
             )
             total += terms.total
-        fallen = (res.qpos[:, :, 2] < self.cfg.fall_height).any(axis=1)
-        total[res.failed | fallen | ~np.isfinite(total)] = np.inf
+        total[res.failed | ~np.isfinite(total)] = np.inf
         return total
 
     def _select(self, cost: np.ndarray, parent: np.ndarray, n_parents: int) -> np.ndarray:
@@ -390,24 +401,55 @@ class Samcon:
             prev = np.concatenate([prev, (prot[k - 1] if k else np.zeros(skeleton.NU))[None]])
             delta = np.concatenate([delta, prot[k][None]])
 
-        # 2. simulate them all at once
-        ctrl = self._controls(k, prev, delta)
+        # 2. simulate them all at once, each for its fragment and the look-ahead
+        L = min(cfg.lookahead, self.K - 1 - k)
+        parts = [self._controls(k, prev, delta)]
+        for j in range(1, L + 1):
+            nxt = self._distribution(k + j, p)[0]
+            a = (
+                delta
+                if j == 1
+                else np.broadcast_to(self._distribution(k + j - 1, p)[0], delta.shape)
+            )
+            parts.append(self._controls(k + j, a, np.broadcast_to(nxt, delta.shape)))
+        ctrl = np.concatenate(parts, axis=1)
         ts = time.perf_counter()
         res = self.rollout.rollout(start, ctrl)
         self.sim_wall_seconds += time.perf_counter() - ts
-        self.sim_steps += len(start) * self.F
+        self.sim_steps += len(start) * ctrl.shape[1]
 
-        # 3. score; 4. keep the best, many parents
-        cost = self._score(k, res)
-        end, cost_s, delta_s = res.end_state[:n], cost[:n], delta[:n]
+        # 3. score (own fragment, then the look-ahead); 4. keep the best, many parents
+        own = self._score(k, res, 0)
+        ahead = sum(
+            (self._score(k + j, res, j * self.F) for j in range(1, L + 1)), np.zeros_like(own)
+        )
+        fallen = (res.qpos[:, :, 2] < cfg.fall_height).any(axis=1) | res.failed
+        own[fallen] = np.inf
+        rank = own + ahead
+        F = self.F
+        end = np.concatenate(
+            [
+                (self.start_state[0] + (k + 1) * F * self.ref.dt) * np.ones((len(start), 1)),
+                res.qpos[:, F - 1],
+                res.qvel[:, F - 1],
+            ],
+            axis=1,
+        )
+        cost = own
+        end, cost_s, delta_s, rank_s = end[:n], cost[:n], delta[:n], rank[:n]
         if prot is not None:
-            ps.prot_state = res.end_state[n]
+            ps.prot_state = np.concatenate(
+                [
+                    [self.start_state[0] + (k + 1) * F * self.ref.dt],
+                    res.qpos[n, F - 1],
+                    res.qvel[n, F - 1],
+                ]
+            )
             ps.prot_costs.append(float(cost[n]))
             ps.prot_cum += float(cost[n])
-        path_cost = ps.cum[parent] + cost_s
         # the first pass is greedy; later ones rank whole paths (see select_by)
         by_path = cfg.select_by == "cumulative" and p > 0
-        keep = self._select(path_cost if by_path else cost_s, parent, m)
+        keep = self._select(ps.cum[parent] + rank_s if by_path else rank_s, parent, m)
         if len(keep) == 0:
             raise TrackingFailed(f"every sample fell in fragment {k} of pass {p}")
         ps.states = end[keep]
