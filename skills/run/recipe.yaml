@@ -15,8 +15,9 @@ cyclic: true
 samcon:
   n_samples: 1000
   n_saved: 100
-  n_passes: 3
+  n_passes: 6
+  recenter: restart
   sigma: 0.4
   sigma_scale: {chest: 0.5, right_shoulder: 0.5, left_shoulder: 0.5}
   lookahead: 1
-  seed: 2
+  seed: 0

@@ -50,6 +50,7 @@ def _edits() -> dict[str, Callable[..., MotionClip]]:
         "cleanup": lambda c: _cleanup(c),
         "face_course": lambda c, **kw: authoring.face_course(c, **kw),
         "pin_to_course": lambda c, **kw: authoring.pin_to_course(c, **kw),
+        "clear_floor": lambda c, **kw: authoring.clear_floor(c, **kw),
         "drop_splice": lambda c, **kw: authoring.drop_splice(c, **kw),
     }
 

@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 
 from terrain_runner.character import skeleton
+from terrain_runner.errors import TerrainRunnerError
 from terrain_runner.sim.features import contact_sensor_slice
 from terrain_runner.sim.rollout import BatchRollout, RolloutResult
 from terrain_runner.sim.simulation import make_state
@@ -81,7 +82,10 @@ class SamconConfig:
         rank-weighted mean and spread of the offsets of the final saved
         lineages, as in the 2015 improvements: averaging cancels the random
         part of the offsets and keeps their systematic part) or "best" (the
-        best path, with the first pass's spread times sigma_decay**p).
+        best path, with the first pass's spread times sigma_decay**p), or
+        "restart" (every pass starts afresh with its own random draws, and the
+        best pass is kept: restarts beat local refinement when the greedy
+        search, not the spread, limits the result).
       lookahead: extra fragments each sample is simulated for (continuing with
         the mean offsets) before it is ranked, so that selection sees where a
         sample leads and not only where it is: the cure ALGORITHMS.md suggests
@@ -122,8 +126,8 @@ class SamconConfig:
             raise ValueError("n_passes must be >= 1")
         if self.lookahead < 0:
             raise ValueError("lookahead must be >= 0")
-        if self.recenter not in ("elite", "best"):
-            raise ValueError(f"recenter must be 'elite' or 'best', got {self.recenter!r}")
+        if self.recenter not in ("elite", "best", "restart"):
+            raise ValueError(f"recenter must be 'elite', 'best' or 'restart', got {self.recenter!r}")
         if self.select_by not in ("cumulative", "fragment"):
             raise ValueError(
                 f"select_by must be 'cumulative' or 'fragment', got {self.select_by!r}"
@@ -236,7 +240,7 @@ class PassState:
         )
 
 
-class TrackingFailed(RuntimeError):
+class TrackingFailed(TerrainRunnerError):
     """Every sample of a fragment fell: the clip cannot be tracked with these settings."""
 
 
@@ -291,7 +295,7 @@ class Samcon:
     # -- sampling -------------------------------------------------------------
     def _distribution(self, k: int, p: int) -> tuple[np.ndarray, np.ndarray]:
         """Mean and spread of fragment k's offsets in pass p."""
-        if self.best is None:
+        if self.best is None or self.cfg.recenter == "restart":
             return np.zeros(skeleton.NU), self._spread(0)
         if self.cfg.recenter == "elite" and self.elite is not None:
             mean, std = self.elite[0][k], self.elite[1][k]
@@ -386,7 +390,8 @@ class Samcon:
         k, p = ps.k, self.pass_index
         t0w, t0c = time.perf_counter(), time.process_time()
         mean_k, spread = self._distribution(k, p)
-        prot = None if self.best is None else self.best.deltas
+        restart = cfg.recenter == "restart"
+        prot = None if self.best is None or restart else self.best.deltas
 
         # 1. samples: every saved state gets N / n_s offsets around the mean
         m = len(ps.states)
@@ -448,10 +453,19 @@ class Samcon:
             ps.prot_costs.append(float(cost[n]))
             ps.prot_cum += float(cost[n])
         # the first pass is greedy; later ones rank whole paths (see select_by)
-        by_path = cfg.select_by == "cumulative" and p > 0
+        by_path = cfg.select_by == "cumulative" and p > 0 and not restart
         keep = self._select(ps.cum[parent] + rank_s if by_path else rank_s, parent, m)
         if len(keep) == 0:
-            raise TrackingFailed(f"every sample fell in fragment {k} of pass {p}")
+            if prot is None:
+                raise TrackingFailed(
+                    f"every sample fell in fragment {k} of pass {p}: try more samples, "
+                    "a wider sigma, or check the clip"
+                )
+            # only the protected best path survives: this pass cannot improve on it
+            self.wall_seconds += time.perf_counter() - t0w
+            self.core_seconds += time.process_time() - t0c
+            self._finish_pass(fell_at=k)
+            return float(np.min(cost_s))
         ps.states = end[keep]
         ps.last = delta_s[keep]
         ps.cum = ps.cum[parent[keep]] + cost_s[keep]
@@ -465,10 +479,28 @@ class Samcon:
             self._finish_pass()
         return float(np.min(cost_s))
 
-    def _finish_pass(self) -> None:
-        """Trace the best final lineage back to one control sequence."""
+    def _finish_pass(self, fell_at: int | None = None) -> None:
+        """Trace the best final lineage back to one control sequence.
+
+        ``fell_at``: the fragment where every sample but the protected one fell;
+        the pass then keeps the best path it had.
+        """
         ps = self.current
         assert ps is not None
+        if fell_at is not None:
+            assert self.best is not None
+            self.history.append(
+                {
+                    "pass": self.pass_index,
+                    "cost": None,
+                    "best_cost": self.best.cost,
+                    "fell_at_fragment": fell_at,
+                    "fragment_best": ps.frag_best,
+                }
+            )
+            self.pass_index += 1
+            self.current = None
+            return
         i = int(np.argmin(ps.cum))
         best_cum = float(ps.cum[i])
         seq = np.empty((self.K, skeleton.NU))
@@ -477,7 +509,8 @@ class Samcon:
             i = int(ps.parents[k][i])
         result = PassResult(deltas=seq, cost=best_cum, fragment_cost=np.array(ps.frag_best))
         self.elite = self._elite_stats(ps)
-        if self.best is not None and np.isfinite(ps.prot_cum) and ps.prot_cum <= best_cum:
+        protected = self.best is not None and self.cfg.recenter != "restart"
+        if protected and np.isfinite(ps.prot_cum) and ps.prot_cum <= best_cum:
             result = PassResult(self.best.deltas.copy(), ps.prot_cum, np.array(ps.prot_costs))
         if self.best is None or result.cost <= self.best.cost:
             self.best = result

@@ -231,7 +231,8 @@ def _plot_costs(path: Path, samcon: Samcon, skill: str) -> None:
     fig, ax = plt.subplots(figsize=(7, 3.2), dpi=110)
     t = (np.arange(samcon.K) + 1) * samcon.ref.fragment_duration
     for h in samcon.history:
-        ax.plot(t, h["fragment_best"], lw=1, alpha=0.6, label=f"pass {h['pass']}")
+        fb = h["fragment_best"]
+        ax.plot(t[: len(fb)], fb, lw=1, alpha=0.6, label=f"pass {h['pass']}")
     if samcon.best is not None:
         ax.plot(t, samcon.best.fragment_cost, "k-", lw=2, label="chosen path")
     ax.set_xlabel("time (s)")
