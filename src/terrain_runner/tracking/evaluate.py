@@ -47,7 +47,7 @@ def track_metrics(
     F = fragment_steps
     rep = artifact.replay(model, arrays["start_state"], arrays["ctrl"], F)
     ref_q = arrays["ref_qpos"]
-    out = tracking_errors(rep.qpos, ref_q)
+    out = tracking_errors(rep.qpos, ref_q, dt=dt)
     out["replay_matches_artifact"] = bool(np.array_equal(rep.qpos, arrays["sim_qpos"]))
     com_ref = _ref_com(model, ref_q[::5])
     out["max_com_error_m"] = float(np.linalg.norm(rep.com[::5] - com_ref, axis=1).max())
@@ -147,13 +147,14 @@ def run(args: argparse.Namespace) -> int:
         F,
         cycle_fragments=entry["provenance"].get("cycle_fragments"),
     )
-    metrics["core_seconds"] = entry["compute"]["core_seconds"]
-    metrics["skill"] = skill
-    metrics["stage"] = "track"
+    # the measured result is the skill's record of this stage
+    artifact.write_stage(folder, "track", {**entry, "metrics": metrics})
+    metrics = {**metrics, "core_seconds": entry["compute"]["core_seconds"], "skill": skill, "stage": "track"}
     for k in (
         "mean_joint_error_deg",
         "max_root_height_error_m",
         "max_heading_error_deg",
+        "max_pelvis_yaw_error_deg",
         "max_root_drift_m",
         "max_com_error_m",
         "contacts_matched",

@@ -24,11 +24,30 @@ def wrap(a: np.ndarray) -> np.ndarray:
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def tracking_errors(sim_qpos: np.ndarray, ref_qpos: np.ndarray) -> dict:
+HEADING_WINDOW_S = 0.4
+
+
+def facing_heading(qpos: np.ndarray, dt: float, window: float = HEADING_WINDOW_S) -> np.ndarray:
+    """The character's facing direction (rad): root yaw averaged over ``window`` s.
+
+    The pelvis twists back and forth with every step (±5-10° in a run); the
+    heading is the direction it faces on average, a centred moving average of
+    the unwrapped yaw over one step.
+    """
+    yaw = np.unwrap(quat.yaw(qpos[:, 3:7]))
+    n = max(1, int(round(window / dt)))
+    if n >= len(yaw):
+        return np.full_like(yaw, yaw.mean())
+    pad = np.pad(yaw, (n // 2, n - 1 - n // 2), mode="edge")
+    return np.convolve(pad, np.ones(n) / n, mode="valid")
+
+
+def tracking_errors(sim_qpos: np.ndarray, ref_qpos: np.ndarray, *, dt: float = 0.002) -> dict:
     """Joint, root-height, heading and drift errors over the whole clip."""
     je = np.degrees(joint_errors(sim_qpos, ref_qpos))
     dz = np.abs(sim_qpos[:, 2] - ref_qpos[:, 2])
-    dyaw = np.degrees(np.abs(wrap(quat.yaw(sim_qpos[:, 3:7]) - quat.yaw(ref_qpos[:, 3:7]))))
+    pelvis_yaw = np.degrees(np.abs(wrap(quat.yaw(sim_qpos[:, 3:7]) - quat.yaw(ref_qpos[:, 3:7]))))
+    dyaw = np.degrees(np.abs(wrap(facing_heading(sim_qpos, dt) - facing_heading(ref_qpos, dt))))
     drift = np.linalg.norm(sim_qpos[:, :2] - ref_qpos[:, :2], axis=1)
     # distance to the nearest point of the clip's root path (time-free)
     path = ref_qpos[:, :2]
@@ -42,6 +61,8 @@ def tracking_errors(sim_qpos: np.ndarray, ref_qpos: np.ndarray) -> dict:
         "max_root_height_error_m": float(dz.max()),
         "mean_root_height_error_m": float(dz.mean()),
         "max_heading_error_deg": float(dyaw.max()),
+        "heading_window_s": HEADING_WINDOW_S,
+        "max_pelvis_yaw_error_deg": float(pelvis_yaw.max()),
         "max_root_drift_m": float(drift.max()),
         "final_root_drift_m": float(drift[-1]),
         "max_root_path_distance_m": float(d_path.max()),

@@ -1,0 +1,37 @@
+# The drop-roll skill: run off a ledge, drop, land and roll, stand up and run
+# on (paper §3, "drop-rolling"). No clip shows it; the reference is spliced
+# (terrain_runner.motion.authoring.drop_splice) from one real clip, CMU
+# subject 127 trial 24: a run at 2.2-3.4 m/s into a head-first dive and a
+# shoulder roll, standing again near 2.0 s and jogging out (retargeted by IK
+# with the feet pinned; 60 fps).
+# - face_course: moved to x = 0 and turned so that its run-up (to the dive's
+#   take-off at 0.53 s) runs along +x, square to the ledge edge.
+# - drop_splice: the run-up to the take-off (the right foot leaves the
+#   ground at 0.55 s) is lifted onto a 0.9 m ledge; the fall is the clip's
+#   own dive, time-warped onto the ballistic flight of the CoM from the
+#   take-off (CoM velocity 3.1 m/s forward, 0.6 m/s up) down to the roll's
+#   landing state (1.0 s in the clip: the right shoulder meets the floor),
+#   0.60 s instead of the clip's 0.45 s; the roll then runs on from there on
+#   the floor, moved 0.37 m forward.
+# Drop height: the roll lands at 2.4 m/s downwards in the clip, and any drop
+# adds to that (0.9 m: 5.3 m/s at the landing, 1.5 m: 6.3 m/s), so we take
+# the smallest drop of the paper's range, 0.9 m (Table 1: 0.9-2.0 m), not its
+# 1.5 m default. The course track-drop-roll has its edge where the right foot
+# leaves the platform; the clip is in that course's frame (it starts at
+# z = 0.9 m on the platform).
+skill: drop-roll
+clip: cmu/127_24_run_dive_roll.bvh
+edits:
+  - face_course: {until: 0.533}
+  - clear_floor: {}
+  - drop_splice: {drop_height: 0.9, landing: 1.0}
+course: track-drop-roll
+cyclic: false
+# SAMCON counts a sample as fallen when its root goes below fall_height
+# (default 0.35 m); in the roll the reference's root is down to 0.17 m.
+samcon:
+  n_samples: 1000
+  n_saved: 100
+  n_passes: 4
+  fall_height: 0.08
+  seed: 0

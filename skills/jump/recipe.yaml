@@ -1,0 +1,24 @@
+# The jump skill: a running jump up onto a step (paper §3, "jumping").
+# Source: CMU subject 127 trial 33, a run at 2.3-3 m/s up onto a box about
+# 0.3 m high (retargeted by IK with the feet pinned; 60 fps). We keep the
+# run-up and the first two steps on the box, and cut before the subject steps
+# down again (0-1.267 s: right foot on the box from 0.83 s, left from 1.13 s);
+# the clip ends in the left stance on the box with the right leg swinging
+# forward. It is then moved to x = 0 and turned so that its run-up (to the
+# right foot's landing at 0.83 s) runs along +x, perpendicular to the riser
+# (paper §6). The course track-jump has its step where the clip's feet are
+# (riser 1 cm behind the first heel on the box, top 0.31 m); the feet are
+# re-pinned onto that top and the floor.
+skill: jump
+clip: cmu/127_33_run_over_step.bvh
+edits:
+  - cut: {start: 0.0, stop: 1.267}
+  - face_course: {until: 0.83}
+  - pin_to_course: {course: track-jump}
+course: track-jump
+cyclic: false
+samcon:
+  n_samples: 1000
+  n_saved: 100
+  n_passes: 4
+  seed: 0
