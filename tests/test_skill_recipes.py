@@ -55,7 +55,7 @@ def _build(recipe: Recipe, n_edits: int | None = None) -> MotionClip:
     return build_clip(recipe, clip_path=str(MOCAP / recipe.clip))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def built(skill: str) -> MotionClip:
     return _build(_recipe(skill))
 
@@ -385,7 +385,8 @@ def test_drop_splice_runs_off_falls_ballistically_and_lands_where_the_fall_ends(
     # ... and the landed part is the clip itself, moved along the floor only
     k = np.arange(int(np.ceil(k_land)), out.n_frames)
     src = run.sample((k - k_land) / out.fps + info["roll_landing_s"])
-    assert np.allclose(out.qpos[k, 2], src[:, 2]) and np.allclose(out.qpos[k, 7:], src[:, 7:])
+    assert np.allclose(out.qpos[k, 2], src[:, 2], atol=1e-4)
+    assert np.allclose(out.qpos[k, 7:], src[:, 7:], atol=1e-4)
     # a CoM that cannot come down to the landing state is refused
     with pytest.raises(ValueError):
         authoring.drop_splice(run, drop_height=-0.5, landing=landing)

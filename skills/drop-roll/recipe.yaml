@@ -6,6 +6,10 @@
 # with the feet pinned; 60 fps).
 # - face_course: moved to x = 0 and turned so that its run-up (to the dive's
 #   take-off at 0.53 s) runs along +x, square to the ledge edge.
+# - clear_floor: in the roll our character's left thigh, shin and arm sank
+#   up to 7.1 cm into the floor (the source's limbs are thinner than our
+#   capsules, and retargeting pins only the feet and hands); IK lifts them
+#   out (to < 0.1 mm), the feet and hands in contact held where they are.
 # - drop_splice: the run-up to the take-off (the right foot leaves the
 #   ground at 0.55 s) is lifted onto a 0.9 m ledge; the fall is the clip's
 #   own dive, time-warped onto the ballistic flight of the CoM from the
@@ -18,7 +22,8 @@
 # the smallest drop of the paper's range, 0.9 m (Table 1: 0.9-2.0 m), not its
 # 1.5 m default. The course track-drop-roll has its edge where the right foot
 # leaves the platform; the clip is in that course's frame (it starts at
-# z = 0.9 m on the platform).
+# z = 0.9 m on the platform; `terrain-runner play --course` lifts a clip by
+# the start height, so lower a saved copy by 0.9 m to render it there).
 skill: drop-roll
 clip: cmu/127_24_run_dive_roll.bvh
 edits:

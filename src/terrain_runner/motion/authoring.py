@@ -150,7 +150,9 @@ def course_surfaces(course) -> tuple:
         if not np.allclose(m.geom_quat[g], [1.0, 0.0, 0.0, 0.0], atol=1e-9):
             continue
         out.append(
-            SurfaceBox(tuple(float(v) for v in m.geom_pos[g]), tuple(2 * float(v) for v in m.geom_size[g]))
+            SurfaceBox(
+                tuple(float(v) for v in m.geom_pos[g]), tuple(2 * float(v) for v in m.geom_size[g])
+            )
         )
     return tuple(out)
 
@@ -270,14 +272,16 @@ def drop_splice(
     from terrain_runner.character import skeleton
     from terrain_runner.motion import quat
     from terrain_runner.motion.clip import _interp_qpos, _transform_root
-    from terrain_runner.motion.contacts import FEET, HANDS, clip_contacts
+    from terrain_runner.motion.contacts import FEET, clip_contacts
 
     if not (np.isfinite(drop_height) and drop_height >= 0):
         raise ValueError(f"drop_height must be >= 0 (m), got {drop_height}")
     same = roll is None
     roll_clip = approach if same else _resolve_clip(roll)
     if not 0 < landing <= roll_clip.duration:
-        raise ValueError(f"landing {landing} s outside the roll clip (0..{roll_clip.duration:.3f} s)")
+        raise ValueError(
+            f"landing {landing} s outside the roll clip (0..{roll_clip.duration:.3f} s)"
+        )
     fps = approach.fps
     dt = 1.0 / fps
     # -- take-off ---------------------------------------------------------------
@@ -335,8 +339,8 @@ def drop_splice(
         return _transform_root(q, rot, shift, pivot=c1[:2])
 
     # -- frames -------------------------------------------------------------------
-    n_flight = int(np.ceil(T / dt - 1e-9))  # flight frames k_to+1 .. k_to+n_flight-1 strictly inside
-    u = np.arange(1, n_flight) * dt  # flight times strictly between take-off and landing
+    # flight frames: the output frames strictly between the take-off and the landing
+    u = np.arange(1, int(np.ceil(T / dt - 1e-9))) * dt
     u = u[u < T - 1e-9]
     # pose time in the roll: rate 1 at both ends, s(0) = rt, s(T) = landing
     x = u / T
@@ -606,9 +610,7 @@ def clear_floor(
     }
     pelvis = mink.FrameTask("pelvis", "body", position_cost=0.0, orientation_cost=0.5)
     posture = mink.PostureTask(m, cost=0.05)
-    body_geoms = [
-        m.geom(b).id for b in skeleton.BODY_NAMES if b not in skeleton.END_EFFECTORS
-    ]
+    body_geoms = [m.geom(b).id for b in skeleton.BODY_NAMES if b not in skeleton.END_EFFECTORS]
     limits = [mink.ConfigurationLimit(m), _floor_limit(m, body_geoms, clearance=clearance)]
     q_out = np.array(clip.qpos)
     for t in np.flatnonzero(work):
