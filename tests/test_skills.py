@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from terrain_runner.tracking import artifact
+from terrain_runner.tracking.evaluate import ALLOWED_CONTACTS
 from terrain_runner.tracking.metrics import fell
 from terrain_runner.tracking.track import scene_model
 
@@ -30,7 +31,7 @@ def test_tracked_skill_replays_and_matches_its_metrics(folder):
     np.testing.assert_array_equal(rep.contacts, arrays["sim_contacts"])
     # and what the metrics claim about falling and drift holds
     m = entry["metrics"]
-    f = fell(rep.contacts, rep.qpos)
+    f = fell(rep.contacts, rep.qpos, allowed=ALLOWED_CONTACTS[folder.name])
     assert (f is None) == (m["fell_at_s"] is None)
     drift = np.linalg.norm(rep.qpos[:, :2] - arrays["ref_qpos"][:, :2], axis=1).max()
     assert drift == pytest.approx(m["max_root_drift_m"], rel=1e-9)

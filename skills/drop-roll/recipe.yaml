@@ -38,5 +38,7 @@ samcon:
   n_samples: 1000
   n_saved: 100
   n_passes: 4
+  recenter: restart
+  lookahead: 1
   fall_height: 0.08
   seed: 0

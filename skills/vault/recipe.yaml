@@ -23,4 +23,6 @@ samcon:
   n_samples: 1000
   n_saved: 100
   n_passes: 4
+  recenter: restart
+  lookahead: 1
   seed: 0

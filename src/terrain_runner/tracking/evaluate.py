@@ -15,6 +15,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from terrain_runner.character import skeleton
+from terrain_runner.character.humanoid import HumanoidConfig
 from terrain_runner.errors import InputError
 from terrain_runner.sim.rollout import BatchRollout
 from terrain_runner.tracking import artifact
@@ -42,6 +44,7 @@ def track_metrics(
     fragment_steps: int,
     *,
     cycle_fragments: int | None = None,
+    course: str = "flat",
 ) -> dict:
     """Metrics of a tracking artifact, from a fresh replay of its controls."""
     F = fragment_steps
@@ -52,20 +55,120 @@ def track_metrics(
     com_ref = _ref_com(model, ref_q[::5])
     out["max_com_error_m"] = float(np.linalg.norm(rep.com[::5] - com_ref, axis=1).max())
     out.update(contact_timing(ref_q, dt, rep.contacts))
-    fall = fell(rep.contacts, rep.qpos)
+    fall = fell(rep.contacts, rep.qpos, allowed=ALLOWED_CONTACTS.get(skill, skeleton.FOOT_BODIES))
     out["fell_at_s"] = None if fall is None else fall * dt
-    out["task_success"] = _task_success(skill, model, rep, fall)
+    success, details = task_success(skill, model, arrays, rep, F, fall, course=course)
+    out["task_success"] = success
+    out["task"] = details
     if cycle_fragments:
         out.update(_cycle_metrics(model, arrays, rep, F, cycle_fragments))
     return out
 
 
-def _task_success(skill: str, model, rep: artifact.Replay, fall: int | None) -> bool:
+#: Bodies that may touch the world during each skill without it counting as a fall.
+ALLOWED_CONTACTS = {
+    "run": skeleton.FOOT_BODIES,
+    "jump": skeleton.FOOT_BODIES,
+    "vault": skeleton.FOOT_BODIES + skeleton.HAND_BODIES,
+    "drop-roll": skeleton.BODY_NAMES,  # a roll touches the ground with everything
+}
+STANDING_FRACTION = 0.8
+
+
+def body_geom_contacts(model, start_state, ctrl, F: int, *, every: int = 5) -> list[set]:
+    """Per ``every``-th step, the (body, world geom, contact height) touches of a replay.
+
+    The same fragment-wise simulation as :func:`artifact.replay` (warm-start
+    zeroed at each fragment), in a Python loop so that every contact's geom is seen.
+    """
+    from terrain_runner.sim.simulation import Simulation
+
+    sim = Simulation(model)
+    state = np.asarray(start_state)
+    out = []
+    for k in range(len(ctrl) // F):
+        sim.set_state(state)
+        for i in range(F):
+            sim.step(ctrl[k * F + i])
+            if (k * F + i + 1) % every == 0:
+                out.append({(c.body, c.other, round(float(c.pos[2]), 3)) for c in sim.contacts()})
+        state = sim.get_state()
+    return out
+
+
+def task_success(
+    skill: str,
+    model,
+    arrays,
+    rep: artifact.Replay,
+    F: int,
+    fall: int | None,
+    *,
+    course: str = "flat",
+) -> tuple[bool, dict]:
+    """Whether the tracked skill did its job on its course (issue criteria, §3)."""
+    standing = STANDING_FRACTION * HumanoidConfig().standing_root_height
     if skill == "run":
-        return fall is None
-    # clearing skills: checked by the skill's own criterion (composition issue);
-    # the tracking stage asks for an upright end state at least
-    return fall is None and bool(rep.qpos[-1, 2] > 0.8 * 0.9255)
+        return fall is None, {"fell": fall is not None}
+    touches = body_geom_contacts(model, arrays["start_state"], arrays["ctrl"], F)
+    ground_end = _ground_below(course, rep.qpos[-1, :2])
+    end_height = float(rep.qpos[-1, 2] - ground_end)
+    details: dict = {"fell": fall is not None, "final_root_height_above_ground_m": end_height}
+    if skill == "jump":
+        step = [g for g in _obstacle_geoms(model) if "step" in g]
+        top = max(model.geom(g).pos[2] + model.geom(g).size[2] for g in step) if step else None
+        last = touches[-max(1, len(touches) // 20) :]
+        on_top = any(
+            b in skeleton.FOOT_BODIES and g in step and abs(z - top) < 0.03
+            for s in last
+            for b, g, z in s
+        )
+        details.update({"step_top_m": top, "feet_on_step_top_at_end": on_top})
+        return fall is None and on_top, details
+    if skill == "vault":
+        box = [g for g in _obstacle_geoms(model) if "vault" in g]
+        top = max(model.geom(g).pos[2] + model.geom(g).size[2] for g in box) if box else None
+        on_box = {(b, z) for s in touches for b, g, z in s if g in box}
+        hand_on_top = any(b in skeleton.HAND_BODIES and abs(z - top) < 0.03 for b, z in on_box)
+        others = sorted({b for b, _ in on_box if b not in skeleton.HAND_BODIES})
+        upright = end_height > standing
+        # landed: a foot on the ground beyond the box in the last fifth of the clip
+        far = max(model.geom(g).pos[0] + model.geom(g).size[0] for g in box) if box else 0.0
+        landed = bool(rep.qpos[-1, 0] > far) and any(
+            b in skeleton.FOOT_BODIES and g not in box
+            for s in touches[-max(1, len(touches) // 5) :]
+            for b, g, _ in s
+        )
+        details.update(
+            {
+                "box_top_m": top,
+                "hand_on_box_top": hand_on_top,
+                "other_bodies_on_box": others,
+                "landed_beyond_box": landed,
+                "upright_at_end": upright,
+            }
+        )
+        ok = fall is None and hand_on_top and not others and landed and upright
+        return ok, details
+    if skill == "drop-roll":
+        last = touches[-max(1, int(0.3 / (5 * model.opt.timestep))) :]
+        only_feet = all(b in skeleton.FOOT_BODIES for s in last for b, _, _ in s)
+        upright = end_height > standing
+        details.update({"standing_at_end": upright, "only_feet_touch_in_last_0.3s": only_feet})
+        return upright and only_feet, details
+    raise ValueError(f"unknown skill {skill!r}")
+
+
+def _obstacle_geoms(model) -> list[str]:
+    names = [model.geom(i).name for i in range(model.ngeom)]
+    return [n for n in names if n.startswith("obstacle_")]
+
+
+def _ground_below(course: str, xy: np.ndarray) -> float:
+    """Height of the course's surface (floor, step or box top) under a point."""
+    from terrain_runner.world.course import get_course
+
+    return float(get_course(course).surface_height(float(xy[0])))
 
 
 def _cycle_metrics(model, arrays, rep, F: int, kc: int) -> dict:
@@ -146,10 +249,16 @@ def run(args: argparse.Namespace) -> int:
         model.opt.timestep,
         F,
         cycle_fragments=entry["provenance"].get("cycle_fragments"),
+        course=cfg["course"],
     )
     # the measured result is the skill's record of this stage
     artifact.write_stage(folder, "track", {**entry, "metrics": metrics})
-    metrics = {**metrics, "core_seconds": entry["compute"]["core_seconds"], "skill": skill, "stage": "track"}
+    metrics = {
+        **metrics,
+        "core_seconds": entry["compute"]["core_seconds"],
+        "skill": skill,
+        "stage": "track",
+    }
     for k in (
         "mean_joint_error_deg",
         "max_root_height_error_m",

@@ -17,7 +17,6 @@ from terrain_runner.tracking.cost import joint_errors
 
 CONTACT_TOLERANCE_S = 0.05
 _EFFECTORS = skeleton.FOOT_BODIES + skeleton.HAND_BODIES
-_NOT_FEET = np.array([b not in skeleton.FOOT_BODIES for b in skeleton.BODY_NAMES])
 
 
 def wrap(a: np.ndarray) -> np.ndarray:
@@ -112,10 +111,21 @@ def contact_timing(
 
 
 def fell(
-    sim_contacts: np.ndarray, sim_qpos: np.ndarray, *, min_root_height: float = 0.5
+    sim_contacts: np.ndarray,
+    sim_qpos: np.ndarray,
+    *,
+    min_root_height: float = 0.5,
+    allowed: tuple[str, ...] = skeleton.FOOT_BODIES,
 ) -> int | None:
-    """First step where a body other than the feet touches the world or the root is low."""
-    bad = (sim_contacts[:, _NOT_FEET] > 0).any(axis=1) | (sim_qpos[:, 2] < min_root_height)
+    """First step where a body not ``allowed`` touches the world, or the root is low.
+
+    With every body allowed (a roll), only the root height counts, and only
+    at the end of the clip (a roll passes low on purpose).
+    """
+    not_allowed = np.array([b not in allowed for b in skeleton.BODY_NAMES])
+    if not not_allowed.any():
+        return len(sim_qpos) - 1 if sim_qpos[-1, 2] < min_root_height else None
+    bad = (sim_contacts[:, not_allowed] > 0).any(axis=1) | (sim_qpos[:, 2] < min_root_height)
     idx = np.nonzero(bad)[0]
     return int(idx[0]) if len(idx) else None
 

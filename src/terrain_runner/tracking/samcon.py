@@ -127,7 +127,9 @@ class SamconConfig:
         if self.lookahead < 0:
             raise ValueError("lookahead must be >= 0")
         if self.recenter not in ("elite", "best", "restart"):
-            raise ValueError(f"recenter must be 'elite', 'best' or 'restart', got {self.recenter!r}")
+            raise ValueError(
+                f"recenter must be 'elite', 'best' or 'restart', got {self.recenter!r}"
+            )
         if self.select_by not in ("cumulative", "fragment"):
             raise ValueError(
                 f"select_by must be 'cumulative' or 'fragment', got {self.select_by!r}"
