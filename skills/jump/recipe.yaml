@@ -18,8 +18,8 @@ edits:
 course: track-jump
 cyclic: false
 samcon:
-  n_samples: 1000
-  n_saved: 100
+  n_samples: 2000
+  n_saved: 200
   n_passes: 4
   recenter: restart
   lookahead: 1

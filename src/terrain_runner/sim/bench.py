@@ -31,6 +31,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--threads", type=int, default=None, help="threads for the batched run (default: all cores)"
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--samcon",
+        action="store_true",
+        help="also measure SAMCON's sample throughput (all overheads) against raw batched rollouts",
+    )
 
 
 def workload(model: mujoco.MjModel, nsim: int, nstep: int, rng: np.random.Generator):
@@ -98,6 +103,44 @@ def measure(
     }
 
 
+def measure_samcon(*, n_samples: int = 500, fragments: int = 4, threads: int | None = None) -> dict:
+    """SAMCON's simulated steps/s, sampling, scoring and selection included,
+    against raw batched rollouts of the same size, measured back to back."""
+    from terrain_runner.motion.load import load_clip
+    from terrain_runner.tracking.reference import build_reference
+    from terrain_runner.tracking.samcon import Samcon, SamconConfig
+
+    model = build_humanoid_model()
+    ref = build_reference(load_clip("run").looped(2), n_fragments=fragments + 2)
+    cfg = SamconConfig(
+        n_samples=n_samples, n_saved=max(1, n_samples // 10), n_passes=1, nthread=threads
+    )
+    s = Samcon(model, ref, cfg)
+    s.step_fragment()  # warm up
+    steps0, t0 = s.sim_steps, time.perf_counter()
+    for _ in range(fragments):
+        s.step_fragment()
+    samcon_rate = (s.sim_steps - steps0) / (time.perf_counter() - t0)
+    # the raw batched rate for the same batch: states and controls of one fragment
+    states = np.repeat(s.current.states, -(-n_samples // len(s.current.states)), axis=0)[:n_samples]
+    ctrl = np.broadcast_to(
+        ref.ctrl[None, : 2 * ref.fragment_steps], (n_samples, 2 * ref.fragment_steps, model.nu)
+    )
+    raw = BatchRollout(model, nthread=s.rollout.nthread)
+    raw.rollout(states, ctrl)
+    t0 = time.perf_counter()
+    for _ in range(fragments):
+        raw.rollout(states, ctrl)
+    raw_rate = fragments * n_samples * ctrl.shape[1] / (time.perf_counter() - t0)
+    return {
+        "samcon_steps_per_s": samcon_rate,
+        "raw_batched_steps_per_s": raw_rate,
+        "samcon_fraction_of_raw": samcon_rate / raw_rate,
+        "samcon_samples": n_samples,
+        "samcon_fragments_timed": fragments,
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     if args.nsim < 1 or args.nstep < 1 or args.repeats < 1:
         raise SystemExit("terrain-runner bench: --nsim, --nstep and --repeats must be >= 1")
@@ -111,6 +154,13 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"batched, {res['threads']} threads  : {res['steps_per_s_batched']:10.0f} steps/s")
     print(f"ratio batched/1-thread: {res['ratio']:.2f}  (medians of {res['repeats']})")
+    if args.samcon:
+        res.update(measure_samcon(threads=args.threads))
+        print(
+            f"SAMCON sampling       : {res['samcon_steps_per_s']:10.0f} steps/s, "
+            f"{100 * res['samcon_fraction_of_raw']:.0f} % of raw batched rollouts "
+            f"({res['raw_batched_steps_per_s']:.0f} steps/s, same batch)"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)
