@@ -50,6 +50,7 @@ class CostWeights:
     balance: float = 50.0
     com: float = 20.0
     com_vel: float = 2.0
+    root_height: float = 0.0
     joints: dict[str, float] = field(default_factory=_default_joint_weights)
 
     def __post_init__(self) -> None:
@@ -99,6 +100,7 @@ class CostTerms:
     balance: np.ndarray
     com: np.ndarray
     com_vel: np.ndarray
+    root_height: np.ndarray
     total: np.ndarray
 
 
@@ -139,6 +141,7 @@ def sample_cost(
     ).mean(-1)
     com_e = np.linalg.norm(c - rc, axis=-1)
     comv_e = np.linalg.norm(com_vel - ref.com_vel[step], axis=-1)
+    dh = np.abs(qpos[:, 2] - ref.qpos[step, 2])
     total = (
         w.pose * pose
         + w.root * root
@@ -147,5 +150,6 @@ def sample_cost(
         + w.balance * bal
         + w.com * com_e
         + w.com_vel * comv_e
+        + w.root_height * dh
     )
-    return CostTerms(pose, root, angvel, ee, bal, com_e, comv_e, total)
+    return CostTerms(pose, root, angvel, ee, bal, com_e, comv_e, dh, total)
