@@ -142,3 +142,18 @@ def test_recipe_edits_apply_in_order():
     )
     c = build_clip(r)
     assert c.name == "walkabout" and c.duration == pytest.approx(1.0, abs=0.02)
+
+
+def test_closure_term_compares_cycle_end_with_cycle_start(model, walk_ref):
+    cfg = SamconConfig(**{**SMALL, "n_passes": 1, "cycle_fragments": 3, "closure_weight": 10.0})
+    s = Samcon(model, walk_ref, cfg)
+    s.step_fragment()
+    start_anchor = s._closure_features_of_state(s.start_state)
+    # before a cycle ends, every lineage keeps the start's anchor
+    np.testing.assert_array_equal(s.current.anchor, np.tile(start_anchor, (len(s.current.states), 1)))
+    s.step_fragment()
+    s.step_fragment()  # fragment 3 ends the first cycle: anchors move to the new cycle start
+    assert not np.allclose(s.current.anchor, start_anchor)
+    a = s.current.anchor
+    assert np.all(Samcon._closure_distance(a, a) == 0)
+    assert np.all(Samcon._closure_distance(a, a + 0.1) > 0)

@@ -20,4 +20,6 @@ samcon:
   sigma: 0.4
   sigma_scale: {chest: 0.5, right_shoulder: 0.5, left_shoulder: 0.5}
   lookahead: 1
+  cycle_fragments: 8
+  closure_weight: 20
   seed: 0

@@ -90,6 +90,12 @@ class SamconConfig:
         the mean offsets) before it is ranked, so that selection sees where a
         sample leads and not only where it is: the cure ALGORITHMS.md suggests
         for greedy 0.1 s selection. Costs ``1 + lookahead`` times the simulation.
+      cycle_fragments: fragments per cycle of a cyclic clip (0: not cyclic).
+      closure_weight: weight of the closure term: at the end of every cycle,
+        a sample pays for how far its state (CoM velocity and root tilt in
+        the facing frame, joint angles) is from its lineage's state at the
+        start of that cycle, so that a cycle that returns to its own start
+        wins (a repeatable reference, §3).
       sampled_joints: joints whose targets are perturbed.
       eval_fractions: points in a fragment (fractions of it) where the cost is taken.
       fall_height: root height (m) below which a sample has fallen.
@@ -111,6 +117,8 @@ class SamconConfig:
     select_by: str = "cumulative"
     recenter: str = "elite"
     lookahead: int = 1
+    cycle_fragments: int = 0
+    closure_weight: float = 0.0
     sampled_joints: tuple[str, ...] = DEFAULT_SAMPLED_JOINTS
     eval_fractions: tuple[float, ...] = (1.0,)
     fall_height: float = 0.35
@@ -124,6 +132,8 @@ class SamconConfig:
             raise ValueError("need 1 <= n_saved <= n_samples")
         if self.n_passes < 1:
             raise ValueError("n_passes must be >= 1")
+        if self.cycle_fragments < 0 or self.closure_weight < 0:
+            raise ValueError("cycle_fragments and closure_weight must be >= 0")
         if self.lookahead < 0:
             raise ValueError("lookahead must be >= 0")
         if self.recenter not in ("elite", "best", "restart"):
@@ -204,6 +214,7 @@ class PassState:
     prot_state: np.ndarray  # (nstate,) state of the protected path
     prot_cum: float
     prot_costs: list[float]
+    anchor: np.ndarray | None = None  # (m, D) closure features at each lineage's cycle start
 
     def header(self) -> dict:
         return {
@@ -220,6 +231,8 @@ class PassState:
             "cur_cum": self.cum,
             "cur_prot_state": self.prot_state,
         }
+        if self.anchor is not None:
+            out["cur_anchor"] = self.anchor
         for k, (pa, de) in enumerate(zip(self.parents, self.deltas, strict=True)):
             out[f"cur_parents_{k}"] = pa
             out[f"cur_deltas_{k}"] = de
@@ -239,6 +252,7 @@ class PassState:
             prot_state=np.array(z["cur_prot_state"]),
             prot_cum=float(header["prot_cum"]),
             prot_costs=list(header["prot_costs"]),
+            anchor=np.array(z["cur_anchor"]) if "cur_anchor" in z.files else None,
         )
 
 
@@ -295,6 +309,35 @@ class Samcon:
         self.sim_wall_seconds = 0.0
 
     # -- sampling -------------------------------------------------------------
+    def _closure_features(
+        self, qpos: np.ndarray, qvel: np.ndarray, com_vel: np.ndarray
+    ) -> np.ndarray:
+        """``(n, 3 + 3 + nu)``: CoM velocity and root tilt (facing frame), joint angles."""
+        from terrain_runner.motion import quat
+        from terrain_runner.sim.features import to_facing
+        from terrain_runner.sim.simulation import pd_targets
+
+        h = quat.yaw(qpos[:, 3:7])
+        tilt = quat.to_rotvec(quat.mul(quat.inv(quat.yaw_quat(h)), qpos[:, 3:7]))
+        return np.concatenate([to_facing(h, com_vel), tilt, pd_targets(qpos)], axis=1)
+
+    def _closure_features_of_state(self, state: np.ndarray) -> np.ndarray:
+        d = mujoco.MjData(self.model)
+        mujoco.mj_setState(self.model, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_forward(self.model, d)
+        return self._closure_features(
+            d.qpos[None], d.qvel[None], np.array(d.sensor("com_vel").data)[None]
+        )[0]
+
+    @staticmethod
+    def _closure_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """CoM-velocity gap (m/s) + root-tilt gap (rad) + mean joint gap (rad)."""
+        return (
+            np.linalg.norm(a[:, :3] - b[:, :3], axis=1)
+            + np.linalg.norm(a[:, 3:6] - b[:, 3:6], axis=1)
+            + np.abs(a[:, 6:] - b[:, 6:]).mean(axis=1)
+        )
+
     def _distribution(self, k: int, p: int) -> tuple[np.ndarray, np.ndarray]:
         """Mean and spread of fragment k's offsets in pass p."""
         if self.best is None or self.cfg.recenter == "restart":
@@ -376,6 +419,7 @@ class Samcon:
             deltas=[],
             frag_best=[],
             prot_state=self.start_state.copy(),
+            anchor=self._closure_features_of_state(self.start_state)[None],
             prot_cum=0.0,
             prot_costs=[],
         )
@@ -443,6 +487,17 @@ class Samcon:
             axis=1,
         )
         cost = own
+        feats = self._closure_features(
+            res.qpos[:, F - 1], res.qvel[:, F - 1], res.sensordata[:, F - 1, 3:6]
+        )
+        anchor = ps.anchor[parent] if ps.anchor is not None else None
+        cycle_end = cfg.cycle_fragments > 0 and (k + 1) % cfg.cycle_fragments == 0
+        if cycle_end and cfg.closure_weight > 0 and anchor is not None:
+            gap = self._closure_distance(feats[:n], anchor)
+            cost = cost.copy()
+            cost[:n] += cfg.closure_weight * gap
+            rank = rank.copy()
+            rank[:n] += cfg.closure_weight * gap
         end, cost_s, delta_s, rank_s = end[:n], cost[:n], delta[:n], rank[:n]
         if prot is not None:
             ps.prot_state = np.concatenate(
@@ -469,6 +524,8 @@ class Samcon:
             self._finish_pass(fell_at=k)
             return float(np.min(cost_s))
         ps.states = end[keep]
+        if anchor is not None:  # a new cycle starts where one ended
+            ps.anchor = feats[:n][keep] if cycle_end else anchor[keep]
         ps.last = delta_s[keep]
         ps.cum = ps.cum[parent[keep]] + cost_s[keep]
         ps.parents.append(parent[keep])
