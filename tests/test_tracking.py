@@ -150,7 +150,9 @@ def test_closure_term_compares_cycle_end_with_cycle_start(model, walk_ref):
     s.step_fragment()
     start_anchor = s._closure_features_of_state(s.start_state)
     # before a cycle ends, every lineage keeps the start's anchor
-    np.testing.assert_array_equal(s.current.anchor, np.tile(start_anchor, (len(s.current.states), 1)))
+    np.testing.assert_array_equal(
+        s.current.anchor, np.tile(start_anchor, (len(s.current.states), 1))
+    )
     s.step_fragment()
     s.step_fragment()  # fragment 3 ends the first cycle: anchors move to the new cycle start
     assert not np.allclose(s.current.anchor, start_anchor)
