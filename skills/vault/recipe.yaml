@@ -4,9 +4,11 @@
 # ProtoMotions example data), not captured; retargeted by IK onto our
 # character (scale 0.981) with the feet and the left hand pinned; 30 fps.
 # The source starts standing and stops after landing; the paper's vault runs
-# on. We cut 0.633-1.733 s: from the left-foot stance three steps before the
-# box (running at about 4.5 m/s) to the right-foot stance one step after the
-# landing (left foot down at 1.5 s, right at 1.63 s), before the stop.
+# on. We cut 0.633-1.833 s: from the left-foot stance three steps before the
+# box (running at about 4.5 m/s) to 0.2 s after the landing (left foot down
+# at 1.5 s, right at 1.63 s), still at 1.65 m/s: the simulated character
+# needs those frames to land. SAMCON pays touch_penalty for any body but the
+# hands touching the box (the clearance term of Eq. 11).
 # The clip is then moved to x = y = 0 (no turn: the source was already
 # snapped to the box's axes). The course track-vault holds the box where the
 # clip's box is; the left hand (on the box top at 1.2-1.4 s in the source)
@@ -14,7 +16,7 @@
 skill: vault
 clip: generated/speed_vault_0.7m_keypoints.npz
 edits:
-  - cut: {start: 0.6333, stop: 1.7333}
+  - cut: {start: 0.6333, stop: 1.8333}
   - face_course: {turn: false}
   - pin_to_course: {course: track-vault}
 course: track-vault
@@ -25,4 +27,5 @@ samcon:
   n_passes: 4
   recenter: restart
   lookahead: 1
+  touch_penalty: 200
   seed: 0

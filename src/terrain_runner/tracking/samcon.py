@@ -96,6 +96,11 @@ class SamconConfig:
         the facing frame, joint angles) is from its lineage's state at the
         start of that cycle, so that a cycle that returns to its own start
         wins (a repeatable reference, §3).
+      touch_penalty: cost per fragment for touching a vault box with a body
+        not in ``touch_allowed`` (scaled by the fraction of the fragment's
+        steps it touches): the clearance term of Eq. 11, read from the scene's
+        ``touch_*`` contact sensors.
+      touch_allowed: bodies that may touch a vault box (the supporting hand).
       sampled_joints: joints whose targets are perturbed.
       eval_fractions: points in a fragment (fractions of it) where the cost is taken.
       fall_height: root height (m) below which a sample has fallen.
@@ -119,6 +124,8 @@ class SamconConfig:
     lookahead: int = 1
     cycle_fragments: int = 0
     closure_weight: float = 0.0
+    touch_penalty: float = 0.0
+    touch_allowed: tuple[str, ...] = ("right_hand", "left_hand")
     sampled_joints: tuple[str, ...] = DEFAULT_SAMPLED_JOINTS
     eval_fractions: tuple[float, ...] = (1.0,)
     fall_height: float = 0.35
@@ -159,6 +166,7 @@ class SamconConfig:
         d = dataclasses.asdict(self)
         d["sampled_joints"] = list(self.sampled_joints)
         d["eval_fractions"] = list(self.eval_fractions)
+        d["touch_allowed"] = list(self.touch_allowed)
         return d
 
     @staticmethod
@@ -166,7 +174,7 @@ class SamconConfig:
         d = dict(d)
         if "weights" in d and isinstance(d["weights"], dict):
             d["weights"] = CostWeights(**d["weights"])
-        for k in ("sampled_joints", "eval_fractions"):
+        for k in ("sampled_joints", "eval_fractions", "touch_allowed"):
             if k in d:
                 d[k] = tuple(d[k])
         names = {f.name for f in dataclasses.fields(SamconConfig)}
@@ -294,6 +302,16 @@ class Samcon:
         self.rollout = BatchRollout(model, nthread=cfg.nthread)
         self.rng = np.random.default_rng(cfg.seed)
         self._contact = contact_sensor_slice(model)
+        # sensordata columns of forbidden obstacle touches (see touch_penalty)
+        self._forbidden = np.array(
+            [
+                model.sensor_adr[i]
+                for i in range(model.nsensor)
+                if model.sensor(i).name.startswith("touch_")
+                and model.sensor(i).name.split("_", 2)[2] not in cfg.touch_allowed
+            ],
+            dtype=int,
+        )
         # progress of the search
         self.pass_index = 0
         self.best: PassResult | None = None
@@ -471,6 +489,9 @@ class Samcon:
 
         # 3. score (own fragment, then the look-ahead); 4. keep the best, many parents
         own = self._score(k, res, 0)
+        if cfg.touch_penalty > 0 and len(self._forbidden):
+            touched = (res.sensordata[:, : self.F, self._forbidden] > 0).any(axis=2).mean(axis=1)
+            own = own + cfg.touch_penalty * touched
         ahead = sum(
             (self._score(k + j, res, j * self.F) for j in range(1, L + 1)), np.zeros_like(own)
         )

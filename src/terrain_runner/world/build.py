@@ -29,6 +29,7 @@ import re
 import mujoco
 import numpy as np
 
+from terrain_runner.character import skeleton
 from terrain_runner.character.humanoid import HumanoidConfig, add_floor, build_humanoid_spec
 from terrain_runner.world.course import OBSTACLE_TYPES, Course, get_course
 
@@ -156,6 +157,22 @@ def build_scene(
             yaw_deg=o.yaw,
             friction=cfg.friction,
         )
+
+    # Touch sensors: does a character body touch a vault box (the tracking
+    # cost and the vault's success criterion ask which body touches it).
+    for i, o in enumerate(course.obstacles):
+        if o.type != "vault":
+            continue
+        for body in skeleton.BODY_NAMES:
+            spec.add_sensor(
+                name=f"touch_{i}_{body}",
+                type=mujoco.mjtSensor.mjSENS_CONTACT,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                objname=body,
+                reftype=mujoco.mjtObj.mjOBJ_GEOM,
+                refname=obstacle_geom_name(i, "vault"),
+                intprm=[1, 0, 1],  # data = found, reduce = none, num = 1
+            )
 
     # The runner starts at x = 0 facing +x, on the start ground.
     pelvis = spec.body("pelvis")
