@@ -179,13 +179,11 @@ class SimulatedPlayback:
       qpos: ``(n, nq)`` simulated scene poses.
       reference: ``(n, 43)`` clip poses at the same times.
       fell_at: the first time (s) a body other than the feet touched the world, or None.
-      targets_from: which function made the PD targets.
     """
 
     qpos: np.ndarray
     reference: np.ndarray
     fell_at: float | None
-    targets_from: str
 
 
 def simulate_clip(model: mujoco.MjModel, clip: MotionClip, times: np.ndarray) -> SimulatedPlayback:
@@ -236,9 +234,7 @@ def simulate_clip(model: mujoco.MjModel, clip: MotionClip, times: np.ndarray) ->
             break
         sim.step(ctrl[i])
     out[k:] = sim.data.qpos  # rounding at the very end
-    return SimulatedPlayback(
-        qpos=out, reference=clip.sample(times), fell_at=fell_at, targets_from="pd_targets"
-    )
+    return SimulatedPlayback(qpos=out, reference=clip.sample(times), fell_at=fell_at)
 
 
 # ---------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from terrain_runner.character import skeleton
+from terrain_runner.motion import quat
 from terrain_runner.sim.features import SENSOR_SITES
 from terrain_runner.tracking.reference import TrackingReference
 
@@ -120,8 +121,6 @@ def sample_cost(
     All inputs describe the same instant ``step * dt``: ``qpos (n, nq)``,
     ``qvel (n, nv)``, ``com``/``com_vel (n, 3)``, ``sites (n, nsite, 3)``.
     """
-    from terrain_runner.motion import quat
-
     jw = np.array([w.joints.get(j.name, 0.0) for j in skeleton.JOINTS])
     pose = joint_errors(qpos, ref.qpos[step]) @ jw / jw.sum()
     root = quat_angle(qpos[:, 3:7], ref.qpos[step, 3:7])

@@ -18,22 +18,12 @@ import numpy as np
 from terrain_runner.character import skeleton
 from terrain_runner.character.humanoid import HumanoidConfig
 from terrain_runner.errors import InputError
+from terrain_runner.motion.kinematics import forward_kinematics
 from terrain_runner.sim.rollout import BatchRollout
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.metrics import closure, contact_timing, fell, tracking_errors
 
 MAX_OPEN_LOOP_CYCLES = 20
-
-
-def _ref_com(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
-    d = mujoco.MjData(model)
-    out = np.empty((len(qpos), 3))
-    for i, q in enumerate(qpos):
-        d.qpos[: len(q)] = q
-        mujoco.mj_kinematics(model, d)
-        mujoco.mj_comPos(model, d)
-        out[i] = d.subtree_com[model.body("pelvis").id]
-    return out
 
 
 def track_metrics(
@@ -52,7 +42,7 @@ def track_metrics(
     ref_q = arrays["ref_qpos"]
     out = tracking_errors(rep.qpos, ref_q, dt=dt)
     out["replay_matches_artifact"] = bool(np.array_equal(rep.qpos, arrays["sim_qpos"]))
-    com_ref = _ref_com(model, ref_q[::5])
+    com_ref = forward_kinematics(ref_q[::5], fps=1.0 / (5 * dt)).com
     out["max_com_error_m"] = float(np.linalg.norm(rep.com[::5] - com_ref, axis=1).max())
     out.update(contact_timing(ref_q, dt, rep.contacts))
     fall = fell(rep.contacts, rep.qpos, allowed=ALLOWED_CONTACTS.get(skill, skeleton.FOOT_BODIES))

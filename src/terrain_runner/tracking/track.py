@@ -36,9 +36,12 @@ def scene_model(course: str) -> mujoco.MjModel:
 
 
 def cycle_fragments(recipe: Recipe, ref: TrackingReference) -> int | None:
-    """Fragments per cycle of a cyclic skill (from its ``looped`` edit)."""
+    """Fragments per cycle of a cyclic skill: SAMCON's ``cycle_fragments`` if set,
+    else from the recipe's ``looped`` edit."""
     if not recipe.cyclic:
         return None
+    if recipe.samcon.get("cycle_fragments"):
+        return int(recipe.samcon["cycle_fragments"])
     cycles = next((a["cycles"] for n, a in recipe.edits if n == "looped"), 1)
     return max(1, int(round(ref.n_fragments / cycles)))
 
