@@ -83,3 +83,18 @@ def test_bad_shapes_are_rejected(model, inputs):
         r.rollout(states[:, :10], ctrl)
     with pytest.raises(ValueError, match="ctrl"):
         r.rollout(states, ctrl[..., :5])
+
+
+def test_pushes_match_python_loop_and_move_the_root(model, inputs):
+    """External wrenches (robustness pushes) take the same path as a plain loop."""
+    states, ctrl = inputs
+    xfrc = np.zeros((5, ctrl.shape[1], model.nbody, 6))
+    pelvis = model.body("pelvis").id
+    xfrc[:, 20:70, pelvis, 1] = 300.0  # 300 N sideways for 0.1 s
+    fast = BatchRollout(model, nthread=2).rollout(states, ctrl, xfrc=xfrc)
+    slow = rollout_loop(model, states, ctrl, xfrc=xfrc)
+    np.testing.assert_array_equal(fast.qpos, slow.qpos)
+    free = BatchRollout(model, nthread=2).rollout(states, ctrl)
+    # 300 N x 0.1 s on 70 kg is about 0.43 m/s of sideways velocity
+    dv = fast.qvel[:, 70, 1] - free.qvel[:, 70, 1]
+    assert np.all(dv > 0.2), dv

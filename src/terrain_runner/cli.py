@@ -31,6 +31,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "terrain_runner.tracking.track",
         "SAMCON: open-loop controls that reproduce a skill's clip",
     ),
+    "feedback": (
+        "terrain_runner.feedback.train",
+        "CMA-ES: learn a skill's reduced-order linear feedback around its reference",
+    ),
     "evaluate": (
         "terrain_runner.tracking.evaluate",
         "measure a skill stage's result (--stage track)",

@@ -13,6 +13,23 @@ from terrain_runner.motion.kinematics import forward_kinematics
 from terrain_runner.motion.retarget import cleanup_clip
 
 
+def _fourier_smooth(y: np.ndarray, harmonics: int) -> np.ndarray:
+    """A looping signal ``(T+1,)`` (last sample = first) cut to its first harmonics.
+
+    A linear trend from the first to the last sample is kept as it is.
+    """
+    T = len(y) - 1
+    trend = np.linspace(0.0, y[-1] - y[0], T + 1)
+    r = y - trend
+    phase = 2 * np.pi * np.arange(T) / T
+    smooth = np.full(T, r[:T].mean())
+    for h in range(1, harmonics + 1):
+        c = np.cos(h * phase)
+        s = np.sin(h * phase)
+        smooth += 2 / T * (r[:T] @ c) * c + 2 / T * (r[:T] @ s) * s
+    return np.append(smooth, smooth[0]) + trend
+
+
 def smooth_lateral_com(clip: MotionClip, *, harmonics: int = 1) -> MotionClip:
     """Shift the root sideways so that the CoM sways smoothly, then re-pin the feet.
 
@@ -28,21 +45,34 @@ def smooth_lateral_com(clip: MotionClip, *, harmonics: int = 1) -> MotionClip:
     heading = float(np.mean(clip.heading))
     lateral = np.array([-np.sin(heading), np.cos(heading)])
     y = kin.com[:, :2] @ lateral
-    # drift of the lateral position over the cycle (a turning clip) stays
-    T = clip.n_frames - 1
-    trend = np.linspace(0.0, y[-1] - y[0], T + 1)
-    r = y - trend
-    phase = 2 * np.pi * np.arange(T) / T
-    smooth = np.full(T, r[:T].mean())
-    for h in range(1, harmonics + 1):
-        c = np.cos(h * phase)
-        s = np.sin(h * phase)
-        smooth += 2 / T * (r[:T] @ c) * c + 2 / T * (r[:T] @ s) * s
-    smooth = np.append(smooth, smooth[0]) + trend
+    smooth = _fourier_smooth(y, harmonics)
     q = np.array(clip.qpos)
     q[:, :2] += (smooth - y)[:, None] * lateral[None]
     edited = clip.replace(
         qpos=q, source=f"{clip.source} [lateral CoM smoothed, {harmonics} harmonic(s)]"
+    )
+    return cleanup_clip(edited)
+
+
+def smooth_vertical_com(clip: MotionClip, *, harmonics: int = 4) -> MotionClip:
+    """Move the root up and down so that the CoM height is smooth, then re-pin the feet.
+
+    The CoM height of a looping clip is replaced by its first ``harmonics``
+    Fourier harmonics over the cycle (a two-step run cycle bounces twice, so 4
+    keeps two harmonics per step). Kinematic runs often have a bump at touch
+    down (the DeepMimic run's CoM drops 4 cm in one frame, then rises), which a
+    simulated body, whose CoM moves only under gravity and contact forces,
+    cannot reproduce: the error shows as a root-height mismatch of 0.1 m and more.
+    """
+    if not clip.loop:
+        raise ValueError("smooth_vertical_com needs a looping clip")
+    kin = forward_kinematics(clip)
+    z = kin.com[:, 2]
+    smooth = _fourier_smooth(z, harmonics)
+    q = np.array(clip.qpos)
+    q[:, 2] += smooth - z
+    edited = clip.replace(
+        qpos=q, source=f"{clip.source} [vertical CoM smoothed, {harmonics} harmonic(s)]"
     )
     return cleanup_clip(edited)
 

@@ -35,7 +35,8 @@ class Sensors:
       heading: ``(...)`` root yaw in the world (rad).
       root_vel: ``(..., 3)`` root linear velocity (m/s).
       root_orient: ``(..., 3)`` rotation vector of the root orientation with the
-        heading removed (rad): its tilt, q_0 of the paper.
+        frame's heading removed (rad): its tilt (and yaw error, in a given
+        frame), q_0 of the paper.
       root_angvel: ``(..., 3)`` root angular velocity (rad/s).
       com: ``(..., 3)`` CoM relative to the root's ground projection (m).
       com_vel: ``(..., 3)`` CoM velocity (m/s).
@@ -74,6 +75,7 @@ def compute_sensors(
     sites: dict[str, np.ndarray],
     *,
     stance: np.ndarray | int = 0,
+    frame_heading: np.ndarray | float | None = None,
 ) -> Sensors:
     """Sensors from raw arrays.
 
@@ -82,12 +84,19 @@ def compute_sensors(
       com, com_vel: ``(..., 3)`` whole-body CoM and its velocity (world).
       sites: world positions ``(..., 3)`` of at least :data:`SENSOR_SITES`.
       stance: 0 for right stance, 1 for left (scalar or ``(...)`` array).
+      frame_heading: the heading (rad) of the frame the quantities are given
+        in; None is the root's own yaw. A running pelvis yaws ±10° within each
+        step, so a feedback policy senses in a steadier frame, the desired
+        direction of travel, and sees its yaw error in ``root_orient``.
     """
     qpos = np.asarray(qpos, float)
     qvel = np.asarray(qvel, float)
     root = qpos[..., 0:3]
     q0 = qpos[..., 3:7]
-    heading = quat.yaw(q0)
+    if frame_heading is None:
+        heading = quat.yaw(q0)
+    else:
+        heading = np.broadcast_to(np.asarray(frame_heading, float), q0.shape[:-1])
     ground = root * np.array([1.0, 1.0, 0.0])
 
     def rel(p: np.ndarray) -> np.ndarray:
@@ -102,7 +111,7 @@ def compute_sensors(
     d_stance = np.where(right_stance, feet[..., 0, :], feet[..., 1, :]) - com_f
     return Sensors(
         root_height=root[..., 2],
-        heading=heading,
+        heading=quat.yaw(q0) if frame_heading is not None else heading,
         root_vel=to_facing(heading, qvel[..., 0:3]),
         root_orient=quat.to_rotvec(tilt),
         root_angvel=to_facing(heading, angvel_world),

@@ -25,6 +25,7 @@ from terrain_runner.sim.features import SENSOR_SITES, site_ids
 from terrain_runner.sim.simulation import STATE_SPEC, is_blown_up, split_state, state_size
 
 _CTRL = mujoco.mjtState.mjSTATE_CTRL.value
+_CTRL_XFRC = _CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
 
 
 @dataclass(frozen=True)
@@ -88,13 +89,18 @@ class BatchRollout:
             self._batch = mujoco.batch.Batch(self.model, nsim=n, nthread=self.nthread)
         return self._batch
 
-    def rollout(self, initial_state: np.ndarray, ctrl: np.ndarray) -> RolloutResult:
+    def rollout(
+        self, initial_state: np.ndarray, ctrl: np.ndarray, *, xfrc: np.ndarray | None = None
+    ) -> RolloutResult:
         """Roll out PD-target sequences from full-physics states.
 
         Args:
           initial_state: ``(nbatch or 1, nstate)`` full-physics states
             (:func:`~terrain_runner.sim.simulation.get_state`).
           ctrl: ``(nbatch or 1, nstep, nu)`` PD targets, one row per physics step.
+          xfrc: optional ``(nbatch or 1, nstep, nbody, 6)`` external wrenches
+            (force, torque; world frame, at each body's CoM) per step: the pushes
+            of a robustness test. Never used to help a controller.
 
         Returns:
           A :class:`RolloutResult`. The solver warm-start is zeroed at the
@@ -130,8 +136,18 @@ class BatchRollout:
             "site_xpos": np.empty((n, nstep, m.nsite, 3)),
         }
         mj_failed = np.zeros(n, bool)
+        spec = _CTRL
+        if xfrc is not None:
+            f = np.asarray(xfrc, float)
+            if f.ndim == 3:
+                f = f[None]
+            if f.shape[-2:] != (m.nbody, 6) or f.shape[1] != nstep:
+                raise ValueError(f"xfrc must be (nbatch, {nstep}, {m.nbody}, 6), got {f.shape}")
+            f = np.broadcast_to(f, (n, nstep, m.nbody, 6)).reshape(n, nstep, m.nbody * 6)
+            u = np.ascontiguousarray(np.concatenate([u, f], axis=-1))
+            spec = _CTRL_XFRC
         try:
-            batch.rollout(nstep, control=u, control_spec=_CTRL, record=tuple(out), out=out)
+            batch.rollout(nstep, control=u, control_spec=spec, record=tuple(out), out=out)
         except mujoco.batch.SimulationError as e:
             mj_failed[e.ids] = True
 
@@ -168,7 +184,11 @@ def _first_repeat(qpos: np.ndarray) -> np.ndarray:
 
 
 def rollout_loop(
-    model: mujoco.MjModel, initial_state: np.ndarray, ctrl: np.ndarray
+    model: mujoco.MjModel,
+    initial_state: np.ndarray,
+    ctrl: np.ndarray,
+    *,
+    xfrc: np.ndarray | None = None,
 ) -> RolloutResult:
     """The same rollout as :class:`BatchRollout`, as a plain Python ``mj_step`` loop.
 
@@ -198,6 +218,8 @@ def rollout_loop(
         set_state(model, d, s0[i])
         for k in range(nstep):
             d.ctrl[:] = u[i, k]
+            if xfrc is not None:
+                d.xfrc_applied[:] = np.broadcast_to(xfrc, (n, nstep, model.nbody, 6))[i, k]
             mujoco.mj_step(model, d)
             qpos[i, k], qvel[i, k] = d.qpos, d.qvel
             sens[i, k] = d.sensordata

@@ -202,16 +202,53 @@ def open_loop_cycles(model, state: np.ndarray, cycle_ctrl: np.ndarray, F: int) -
     return float(MAX_OPEN_LOOP_CYCLES)
 
 
-STAGES = ("track",)
+STAGES = ("track", "feedback")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("skill", help="skill name (run, jump, vault, drop-roll) or a skill folder")
     p.add_argument("--stage", required=True, choices=STAGES, help="which stage's result to measure")
     p.add_argument("--json", metavar="FILE", help="write the metrics to this JSON file")
+    p.add_argument("--trials", type=int, default=200, help="feedback: trials per condition")
+    p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
+
+
+def run_feedback(args: argparse.Namespace) -> int:
+    from terrain_runner.feedback.evaluate import feedback_metrics
+    from terrain_runner.feedback.train import POLICY_FILE, skill_folder
+
+    folder = skill_folder(args.skill)
+    if not (folder / POLICY_FILE).is_file():
+        raise InputError(
+            folder / POLICY_FILE, "no policy: run `terrain-runner feedback SKILL` first"
+        )
+    if args.trials < 1:
+        raise InputError("--trials", "must be at least 1")
+    metrics = feedback_metrics(folder, trials=args.trials, seed=args.seed, progress=print)
+    doc = artifact.read_skill_json(folder)
+    entry = doc["stages"].get("feedback", {})
+    metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
+    metrics["complete"] = entry.get("complete")
+    artifact.write_stage(folder, "feedback", {**entry, "metrics": metrics})
+    for mode in ("open_loop", "closed_loop"):
+        r = metrics[mode]
+        pushes = ", ".join(f"{f} N {v:.0%}" for f, v in r["push_success"].items())
+        half = r["push_50pct_force_n"]
+        print(
+            f"{mode:12s} start noise {r['start_noise_success']:.1%} "
+            f"(median {r['start_noise_median_cycles']:.1f} cycles); pushes: {pushes}; "
+            f"50% at {'> 300' if half is None else f'{half:.0f}'} N"
+        )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(metrics, f, indent=2)
+        print(f"wrote {args.json}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.stage == "feedback":
+        return run_feedback(args)
     from terrain_runner.tracking.recipe import load_recipe
     from terrain_runner.tracking.track import scene_model
 

@@ -46,6 +46,7 @@ def _edits() -> dict[str, Callable[..., MotionClip]]:
         "space_scaled": lambda c, alpha: c.space_scaled(alpha),
         "as_loop": lambda c: c.replace(loop=True),
         "smooth_lateral_com": lambda c, **kw: authoring.smooth_lateral_com(c, **kw),
+        "smooth_vertical_com": lambda c, **kw: authoring.smooth_vertical_com(c, **kw),
         "ballistic_flight": lambda c, **kw: authoring.ballistic_flight(c, **kw),
         "cleanup": lambda c: _cleanup(c),
         "face_course": lambda c, **kw: authoring.face_course(c, **kw),
@@ -71,6 +72,7 @@ class Recipe:
     course: str = "flat"
     cyclic: bool = False
     samcon: dict = field(default_factory=dict)
+    feedback: dict = field(default_factory=dict)
     path: str = ""
 
     def samcon_config(self, **overrides) -> SamconConfig:
@@ -84,6 +86,7 @@ class Recipe:
             "course": self.course,
             "cyclic": self.cyclic,
             "samcon": dict(self.samcon),
+            "feedback": dict(self.feedback),
         }
 
 
@@ -99,7 +102,7 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         ) from None
     if not isinstance(doc, dict):
         raise InputError(p, "expected a mapping with skill, clip, edits, course, samcon")
-    unknown = set(doc) - {"skill", "clip", "edits", "course", "cyclic", "samcon"}
+    unknown = set(doc) - {"skill", "clip", "edits", "course", "cyclic", "samcon", "feedback"}
     if unknown:
         raise InputError(p, f"unknown recipe keys {sorted(unknown)}")
     for key in ("skill", "clip"):
@@ -128,6 +131,7 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         course=str(doc.get("course", "flat")),
         cyclic=bool(doc.get("cyclic", False)),
         samcon=samcon,
+        feedback=dict(doc.get("feedback") or {}),
         path=p,
     )
 

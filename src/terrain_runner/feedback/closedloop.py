@@ -1,0 +1,351 @@
+"""Closed-loop simulation of a skill: the reference ã plus feedback, many rollouts at once.
+
+The policy acts at fragment boundaries (every 0.1 s): it senses the state,
+forms δs = s − s̃ against the reference at the same phase, and holds its
+offset δa over the fragment (ALGORITHMS.md §2, "when it acts"). All rollouts
+(CMA candidates × noisy trials) advance one fragment per batched call, and
+rollouts that have fallen drop out of the batch.
+
+A fall is the root below ``fall_height`` or a body outside ``allowed``
+touching the world (the run's rule: only the feet touch the ground).
+Pushes are horizontal forces on the pelvis for a set number of steps; they
+are the robustness test's, never a help to the controller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from terrain_runner.character import skeleton
+from terrain_runner.feedback.policy import FeedbackStructure, delta_ctrl_batch
+from terrain_runner.feedback.sensing import StateSensor, sensor_vector
+from terrain_runner.motion import quat
+from terrain_runner.sim.features import contact_sensor_slice
+from terrain_runner.sim.rollout import BatchRollout
+from terrain_runner.sim.simulation import split_state
+from terrain_runner.tracking import artifact
+
+
+@dataclass(frozen=True)
+class FeedbackReference:
+    """The open-loop reference a policy acts around, per control fragment.
+
+    Attributes:
+      ctrl: ``(K, F, nu)`` open-loop PD targets ã.
+      states: ``(K * F + 1, nstate)`` simulated reference states s̃ at every
+        physics step (the policy may act more often than once a fragment).
+      stance: ``(K,)`` stance side of each fragment (0 right, 1 left).
+      phase: ``(K,)`` policy phase of each fragment.
+      cyclic: the K fragments repeat (the run cycle).
+      dt: physics step (s).
+    """
+
+    ctrl: np.ndarray
+    states: np.ndarray
+    stance: np.ndarray
+    phase: np.ndarray
+    cyclic: bool
+    dt: float
+
+    @property
+    def K(self) -> int:
+        return len(self.ctrl)
+
+    @property
+    def F(self) -> int:
+        return self.ctrl.shape[1]
+
+    @property
+    def fragment_duration(self) -> float:
+        return self.F * self.dt
+
+    @property
+    def duration(self) -> float:
+        return self.K * self.fragment_duration
+
+    @property
+    def start_state(self) -> np.ndarray:
+        return self.states[0]
+
+
+def stance_schedule(contacts: np.ndarray, K: int, F: int) -> np.ndarray:
+    """Stance side per fragment from per-step foot contacts ``(K*F + 1, nbody)``.
+
+    The foot in contact for more of the fragment's steps; a flight fragment
+    keeps the side of the stance before it (the take-off foot).
+    """
+    r = skeleton.BODY_NAMES.index("right_foot")
+    lf = skeleton.BODY_NAMES.index("left_foot")
+    out = np.full(K, -1)
+    for k in range(K):
+        seg = contacts[1 + k * F : 1 + (k + 1) * F]
+        nr, nl = int(seg[:, r].sum()), int(seg[:, lf].sum())
+        if nr or nl:
+            out[k] = 0 if nr >= nl else 1
+    known = np.flatnonzero(out >= 0)
+    if len(known) == 0:
+        return np.zeros(K, int)
+    for k in range(K):
+        if out[k] < 0:
+            before = known[known < k]
+            out[k] = out[before[-1]] if len(before) else out[known[-1]]  # wrap for a cycle
+    return out
+
+
+def run_reference(folder, *, cycle_start: int, cycle_fragments: int, F: int, dt: float):
+    """The run's reference: one cycle of a tracking artifact, repeated."""
+    arrays = artifact.load_tracking(folder)
+    i0, kc = cycle_start, cycle_fragments
+    ctrl = arrays["ctrl"][i0 * F : (i0 + kc) * F].reshape(kc, F, -1)
+    s0 = i0 * F
+    qpos = arrays["sim_qpos"][s0 : s0 + kc * F + 1]
+    qvel = arrays["sim_qvel"][s0 : s0 + kc * F + 1]
+    t = arrays["frame_states"][i0, 0] + dt * np.arange(len(qpos))
+    states = np.concatenate([t[:, None], qpos, qvel], axis=1)
+    if not np.array_equal(states[0], arrays["frame_states"][i0]) or not np.array_equal(
+        states[-1, 1:], arrays["frame_states"][i0 + kc, 1:]
+    ):
+        raise ValueError(f"{folder}: per-step reference states disagree with the fragment states")
+    contacts = arrays["sim_contacts"][i0 * F : (i0 + kc) * F + 1]
+    stance = stance_schedule(contacts, kc, F)
+    return FeedbackReference(ctrl, states, stance, np.zeros(kc, int), True, dt)
+
+
+@dataclass
+class Episode:
+    """What closed-loop rollouts did.
+
+    Attributes:
+      fall_step: ``(b,)`` physics step of the fall, or -1.
+      n_steps: steps simulated when nothing falls.
+      boundary: ``(b, G + 1, 3)`` root position at each fragment boundary (NaN after a fall).
+      heading: ``(b, G + 1)`` root heading (rad).
+      head: ``(b, G + 1, 3)`` head relative to the CoM, facing frame (Eq. 8's d_h).
+      touchdowns: ``(b, G)`` foot touch-downs per fragment.
+      action_size: ``(b,)`` mean |δa| (rad) over the acted fragments.
+    """
+
+    fall_step: np.ndarray
+    n_steps: int
+    boundary: np.ndarray
+    heading: np.ndarray
+    head: np.ndarray
+    touchdowns: np.ndarray
+    action_size: np.ndarray
+
+    @property
+    def survived(self) -> np.ndarray:
+        return self.fall_step < 0
+
+    def survival_steps(self) -> np.ndarray:
+        return np.where(self.fall_step < 0, self.n_steps, self.fall_step)
+
+
+@dataclass(frozen=True)
+class Push:
+    """A horizontal force on the pelvis: ``force`` (N, world x/y) from ``start`` for ``steps``."""
+
+    start: np.ndarray  # (b,) physics step
+    force: np.ndarray  # (b, 2)
+    steps: int = 50
+
+
+#: Steps (0.1 s) a foot must be off the ground before a new contact counts as a touch-down
+#: (a foot that rolls heel-toe, or scuffs, does not step twice).
+TOUCH_GAP = 50
+
+
+class ClosedLoop:
+    """Simulates a :class:`FeedbackReference` under feedback, batched."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        ref: FeedbackReference,
+        structure: FeedbackStructure,
+        *,
+        fall_height: float = 0.5,
+        allowed: tuple[str, ...] = skeleton.FOOT_BODIES,
+        nthread: int | None = None,
+        control_steps: int | None = None,
+    ):
+        control_steps = ref.F if control_steps is None else int(control_steps)
+        self.model = model
+        self.ref = ref
+        self.structure = structure
+        self.fall_height = fall_height
+        self.rollout = BatchRollout(model, nthread=nthread)
+        self.sense = StateSensor(model)
+        cs = contact_sensor_slice(model)
+        self._contact_cols = np.arange(cs.start, cs.stop)
+        self._bad = np.array([b not in allowed for b in skeleton.BODY_NAMES])
+        self._feet = np.array([skeleton.BODY_NAMES.index(b) for b in skeleton.FOOT_BODIES])
+        self._pelvis = model.body(skeleton.ROOT_BODY).id
+        if ref.F % control_steps:
+            raise ValueError(
+                f"control_steps {control_steps} must divide the fragment's {ref.F} steps"
+            )
+        self.control_steps = control_steps
+        # reference sensory vectors at every control point (and the one after the last)
+        K, F, c = ref.K, ref.F, control_steps
+        idx = np.arange(0, K * F + 1, c)
+        frag = np.minimum(idx // F, K - 1)
+        st = ref.stance[frag]
+        if ref.cyclic:
+            st[-1] = ref.stance[0]
+        # the sensing frame: the reference's mean direction of travel, not the
+        # pelvis yaw, which swings about ±10° in every running step
+        _, q, _ = split_state(model, ref.states)
+        yaw = quat.yaw(q[:, 3:7])
+        self.frame_heading = float(np.angle(np.exp(1j * yaw).mean()))
+        s_ref = self.sense(ref.states[idx], st, self.frame_heading)
+        self._s_ref = [sensor_vector(s_ref, parts, st) for parts in structure.sensors]
+        if ref.cyclic:
+            # a tracked cycle never quite closes on itself (0.2-0.4 m/s of CoM
+            # velocity for our run): spread the end-start mismatch linearly over
+            # the cycle, so that the policy is steered to a periodic s̃
+            w = (idx / idx[-1])[:, None]
+            self._s_ref = [v - w * (v[-1] - v[0]) for v in self._s_ref]
+        self.steps_simulated = 0
+
+    def simulate(
+        self,
+        start_states: np.ndarray,
+        n_fragments: int,
+        *,
+        M: list[np.ndarray] | None = None,
+        a_hat: np.ndarray | None = None,
+        push: Push | None = None,
+        frame_heading: np.ndarray | float | None = None,
+    ) -> Episode:
+        """Run ``b`` rollouts for ``n_fragments`` control fragments.
+
+        Args:
+          start_states: ``(b, nstate)``.
+          M: per phase, ``(b or 1, m, n_k)`` matrices; None is open loop.
+          a_hat: ``(b or 1, n_phases, m)`` affine terms.
+          push: optional pushes, one per rollout.
+          frame_heading: the desired direction of travel (rad, scalar or
+            ``(b,)``), which the policy senses in; default the reference's.
+        """
+        m, ref, s = self.model, self.ref, self.structure
+        F = ref.F
+        b = len(start_states)
+        state = np.array(start_states, float)
+        alive = np.ones(b, bool)
+        fall = np.full(b, -1)
+        G = n_fragments
+        boundary = np.full((b, G + 1, 3), np.nan)
+        heading = np.full((b, G + 1), np.nan)
+        head = np.full((b, G + 1, 3), np.nan)
+        touch = np.zeros((b, G), int)
+        act_sum = np.zeros(b)
+        act_n = np.zeros(b)
+        off_steps = np.full((b, 2), TOUCH_GAP)  # a contact at the very start counts as a step
+        if a_hat is None:
+            a_hat = np.zeros((1, s.n_phases, s.m))
+        a_hat = np.broadcast_to(a_hat, (b, s.n_phases, s.m))
+        if frame_heading is None:
+            frame_heading = self.frame_heading
+        frame = np.broadcast_to(np.asarray(frame_heading, float), (b,))
+        c = self.control_steps
+        per_frag = ref.F // c
+        n_ref = len(self._s_ref[0]) - 1  # control points per pass of the reference
+        for j in range(G * per_frag + 1):
+            ids = np.flatnonzero(alive)
+            if len(ids) == 0:
+                break
+            g, o = divmod(j, per_frag)  # fragment, control point within it
+            k = g % ref.K if ref.cyclic else min(g, ref.K - 1)
+            jr = j % n_ref if ref.cyclic else min(j, n_ref)
+            stance = np.full(len(ids), ref.stance[k])
+            sens = self.sense(state[ids], stance, frame[ids])
+            if o == 0:
+                _, qpos, _ = split_state(m, state[ids])
+                boundary[ids, g] = qpos[:, 0:3]
+                heading[ids, g] = sens.heading
+                head[ids, g] = sens.head
+            if j == G * per_frag:
+                break
+            u = np.broadcast_to(ref.ctrl[k, o * c : (o + 1) * c], (len(ids), c, m.nu)).copy()
+            if M is not None:
+                ph = int(ref.phase[k])
+                parts = s.sensors[ph]
+                ds = sensor_vector(sens, parts, stance) - self._s_ref[ph][jr]
+                Mk = M[ph] if len(M[ph]) == 1 else M[ph][ids]
+                da = delta_ctrl_batch(s, Mk, a_hat[ids, ph], ds, ph, stance == 1, m.nu)
+                u += da[:, None, :]
+                act_sum[ids] += np.abs(da[:, s.action_index]).mean(axis=1)
+                act_n[ids] += 1
+            xfrc = None
+            t0 = j * c
+            if push is not None:
+                steps = t0 + np.arange(c)
+                on = (steps[None] >= push.start[ids, None]) & (
+                    steps[None] < push.start[ids, None] + push.steps
+                )
+                if on.any():
+                    xfrc = np.zeros((len(ids), c, m.nbody, 6))
+                    xfrc[:, :, self._pelvis, 0:2] = on[..., None] * push.force[ids, None, :]
+            res = self.rollout.rollout(state[ids], u, xfrc=xfrc)
+            self.steps_simulated += len(ids) * c
+            con = res.sensordata[:, :, self._contact_cols] > 0  # (n, c, nbody), one step behind
+            low = res.qpos[:, :, 2] < self.fall_height
+            bad = con[:, :, self._bad].any(axis=2) | low
+            bad[res.failed] = True
+            fell = bad.any(axis=1)
+            first = np.where(fell, bad.argmax(axis=1), -1)
+            fall[ids[fell]] = t0 + first[fell]
+            alive[ids[fell]] = False
+            # touch-downs: a foot's contact begins after at least TOUCH_GAP steps off
+            feet = con[:, :, self._feet]
+            off = off_steps[ids]
+            n_td = np.zeros(len(ids), int)
+            for i in range(c):
+                f = feet[:, i]
+                n_td += (f & (off >= TOUCH_GAP)).sum(axis=1)
+                off = np.where(f, 0, off + 1)
+            off_steps[ids] = off
+            touch[ids, g] += n_td
+            state[ids] = res.end_state
+        return Episode(
+            fall_step=fall,
+            n_steps=G * F,
+            boundary=boundary,
+            heading=heading,
+            head=head,
+            touchdowns=touch,
+            action_size=np.where(act_n > 0, act_sum / np.maximum(act_n, 1), 0.0),
+        )
+
+
+def perturb_states(
+    model: mujoco.MjModel,
+    state: np.ndarray,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    joint_sigma: float = 0.05,
+    root_vel_sigma: float = 0.2,
+) -> np.ndarray:
+    """``n`` copies of ``state`` with start-state noise (the issue's σ: 0.05 rad, 0.2 m/s).
+
+    Every joint rotation gets a random rotation of ``joint_sigma`` rad per axis
+    (hinges: an added angle); the root linear velocity gets ``root_vel_sigma``
+    m/s per axis.
+    """
+    out = np.repeat(np.asarray(state, float)[None], n, axis=0)
+    qpos = out[:, 1 : 1 + model.nq]
+    qvel = out[:, 1 + model.nq :]
+    for j in skeleton.JOINTS:
+        a = j.qpos_adr
+        if j.kind == skeleton.BALL:
+            dq = quat.from_rotvec(rng.normal(0, joint_sigma, (n, 3)))
+            qpos[:, a : a + 4] = quat.mul(qpos[:, a : a + 4], dq)
+        else:
+            qpos[:, a] += rng.normal(0, joint_sigma, n)
+    qvel[:, 0:3] += rng.normal(0, root_vel_sigma, (n, 3))
+    return out

@@ -1,0 +1,88 @@
+"""``evaluate SKILL --stage feedback``: the robustness harness of the feedback issue.
+
+For the run, a trial succeeds when the character runs 20 cycles without a fall
+(root below 0.5 m, or a body other than the feet touching the ground). Each
+condition is run open loop (M = 0, the tracked reference alone) and closed loop:
+
+- start-state noise: joint angles σ = 0.05 rad per axis, root velocity σ = 0.2 m/s;
+- pushes: a horizontal force on the pelvis for 0.1 s, in a random direction,
+  starting at a random time in cycles 2–4, at 50, 100, 150, 200 and 300 N.
+
+The force at which closed-loop success falls to 50 % is interpolated between
+the measured forces.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from terrain_runner.feedback.closedloop import ClosedLoop, Push, perturb_states
+from terrain_runner.feedback.policy import FeedbackPolicy
+from terrain_runner.feedback.train import POLICY_FILE, load_setup
+
+PUSH_FORCES = (50.0, 100.0, 150.0, 200.0, 300.0)
+RUN_CYCLES = 20
+
+
+def half_force(forces, rates) -> float | None:
+    """The force (N) where success crosses 50 %, linearly between measured points.
+
+    None if success never falls to 50 % over the forces tried; 0 if it is
+    already below at the smallest.
+    """
+    f = np.asarray(forces, float)
+    r = np.asarray(rates, float)
+    if r[0] < 0.5:
+        return 0.0
+    for i in range(1, len(f)):
+        if r[i] < 0.5:
+            return float(f[i - 1] + (r[i - 1] - 0.5) / (r[i - 1] - r[i]) * (f[i] - f[i - 1]))
+    return None
+
+
+def feedback_metrics(folder, *, trials: int = 200, seed: int = 0, progress=None) -> dict:
+    skill, _track, model, ref, setup = load_setup(folder)
+    policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
+    loop = ClosedLoop(model, ref, setup.structure, control_steps=setup.control_steps)
+    G = RUN_CYCLES * ref.K
+    cycle_steps = ref.K * ref.F
+    rng = np.random.default_rng(seed)
+    noisy = perturb_states(model, ref.start_state, trials, rng)
+    clean = np.repeat(ref.start_state[None], trials, axis=0)
+    pushes = {}
+    for f in PUSH_FORCES:
+        ang = rng.uniform(0, 2 * np.pi, trials)
+        start = rng.integers(cycle_steps, 4 * cycle_steps, trials)
+        pushes[f] = Push(start=start, force=f * np.stack([np.cos(ang), np.sin(ang)], 1))
+    out: dict = {
+        "skill": skill,
+        "stage": "feedback",
+        "trials": trials,
+        "seed": seed,
+        "cycles_goal": RUN_CYCLES,
+    }
+    t0 = time.process_time()
+    for mode in ("open_loop", "closed_loop"):
+        M = None if mode == "open_loop" else [Mk[None] for Mk in policy.M]
+        a_hat = None if mode == "open_loop" else policy.a_hat[None]
+        ep = loop.simulate(noisy, G, M=M, a_hat=a_hat)
+        cycles = ep.survival_steps() / cycle_steps
+        res = {
+            "start_noise_success": float(ep.survived.mean()),
+            "start_noise_median_cycles": float(np.median(cycles)),
+        }
+        if progress:
+            progress(f"{mode}: start noise {res['start_noise_success']:.1%}")
+        rates = []
+        for f in PUSH_FORCES:
+            ep = loop.simulate(clean, G, M=M, a_hat=a_hat, push=pushes[f])
+            rates.append(float(ep.survived.mean()))
+            if progress:
+                progress(f"{mode}: push {f:.0f} N {rates[-1]:.1%}")
+        res["push_success"] = {f"{f:.0f}": r for f, r in zip(PUSH_FORCES, rates, strict=True)}
+        res["push_50pct_force_n"] = half_force(PUSH_FORCES, rates)
+        out[mode] = res
+    out["core_seconds_eval"] = time.process_time() - t0
+    return out

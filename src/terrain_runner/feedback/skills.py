@@ -1,0 +1,91 @@
+"""Each skill's feedback setup: the paper's sensory and action sets (§3), and its reference.
+
+A recipe may override any of it in a ``feedback:`` section::
+
+    feedback:
+      actions: [swing_hip, stance_hip, chest]
+      sensors: [[root_orient, com, com_vel, d_stance]]
+      rank: 3
+      control_steps: 50
+      learn: {full_generations: 60, refine_generations: 30, trials: 6}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from terrain_runner.errors import InputError
+from terrain_runner.feedback.learn import LearnConfig
+from terrain_runner.feedback.policy import FeedbackStructure
+
+RUN_SENSORS = ("root_orient", "com", "com_vel", "d_stance")
+
+#: The paper's sets. Run: s = {q_0, c, ċ, d} (12), a = {swing hip, stance hip,
+#: waist} (9; our chest is the waist), r = 3: 63 parameters.
+DEFAULT_STRUCTURES = {
+    "run": FeedbackStructure(
+        actions=("swing_hip", "stance_hip", "chest"), sensors=(RUN_SENSORS,), rank=3
+    ),
+    "jump": FeedbackStructure(
+        actions=("swing_hip", "stance_hip", "chest"),
+        sensors=(RUN_SENSORS + ("swing_foot",),),
+        rank=3,
+    ),
+}
+
+
+@dataclass(frozen=True)
+class FeedbackSetup:
+    """What ``terrain-runner feedback`` needs for a skill."""
+
+    structure: FeedbackStructure
+    learn: LearnConfig
+    control_steps: int | None = None  # None: once per fragment
+
+    def to_dict(self) -> dict:
+        return {
+            "structure": self.structure.to_dict(),
+            "learn": self.learn.to_dict(),
+            "control_steps": self.control_steps,
+        }
+
+
+def setup_for(
+    skill: str, overrides: dict, recipe_path: str | Path = "recipe.yaml"
+) -> FeedbackSetup:
+    """The skill's default setup with a recipe's ``feedback:`` overrides applied."""
+    if skill not in DEFAULT_STRUCTURES:
+        raise InputError(
+            recipe_path,
+            f"no feedback setup for skill {skill!r} yet (have: {', '.join(DEFAULT_STRUCTURES)})",
+        )
+    base = DEFAULT_STRUCTURES[skill]
+    o = dict(overrides or {})
+    unknown = set(o) - {
+        "actions",
+        "sensors",
+        "rank",
+        "action_limit",
+        "mirror",
+        "control_steps",
+        "learn",
+    }
+    if unknown:
+        raise InputError(recipe_path, f"feedback: unknown keys {sorted(unknown)}")
+    try:
+        d = base.to_dict()
+        d.update(
+            {k: o[k] for k in ("actions", "sensors", "rank", "action_limit", "mirror") if k in o}
+        )
+        structure = FeedbackStructure.from_dict(d)
+        learn = LearnConfig.from_dict(o.get("learn") or {})
+    except (TypeError, ValueError) as e:
+        raise InputError(recipe_path, f"feedback: {e}") from None
+    cs = o.get("control_steps")
+    return FeedbackSetup(structure, learn, None if cs is None else int(cs))
+
+
+def with_learn(setup: FeedbackSetup, **changes) -> FeedbackSetup:
+    return dataclasses.replace(setup, learn=dataclasses.replace(setup.learn, **changes))

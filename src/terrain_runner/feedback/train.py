@@ -1,0 +1,218 @@
+"""``terrain-runner feedback SKILL``: learn the skill's reduced-order feedback with CMA-ES.
+
+Reads the tracked reference (``skills/SKILL/tracking.npz``, from ``terrain-runner
+track``), learns δa = M_ap · M_sp · δs + â (Eqs. 1–3) with staged, noisy CMA-ES
+(:mod:`terrain_runner.feedback.learn`), checkpoints after every generation and
+resumes from the checkpoint when run again. It writes ``feedback.npz`` (the
+matrices), a ``feedback`` stage in ``skill.json`` (structure, settings,
+learning history, compute) and ``feedback_learning.png``.
+
+``--generations N`` stops after N more generations (the checkpoint and the
+best policy so far are written either way), so a long run can be spread over
+sessions: run it again to go on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+from pathlib import Path
+
+import mujoco
+
+from terrain_runner import __version__
+from terrain_runner.errors import InputError
+from terrain_runner.feedback.closedloop import ClosedLoop, FeedbackReference, run_reference
+from terrain_runner.feedback.learn import CHECKPOINT, FeedbackLearner
+from terrain_runner.feedback.objective import run_targets
+from terrain_runner.feedback.policy import FeedbackPolicy
+from terrain_runner.feedback.skills import FeedbackSetup, setup_for
+from terrain_runner.tracking import artifact
+
+POLICY_FILE = "feedback.npz"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("skill", help="skill name (run) or a skill folder")
+    p.add_argument("--generations", type=int, help="stop after this many more generations")
+    p.add_argument("--threads", type=int, help="simulation threads (default: all cores)")
+    p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def skill_folder(name: str) -> Path:
+    if os.path.isfile(os.path.join(name, artifact.SKILL_FILE)):
+        return Path(name)
+    return artifact.skill_dir(name)
+
+
+def load_setup(folder: Path):
+    """The skill's name, tracking entry, model, reference and feedback setup."""
+    from terrain_runner.tracking.recipe import load_recipe
+    from terrain_runner.tracking.track import scene_model
+
+    doc = artifact.read_skill_json(folder)
+    track = doc["stages"].get("track")
+    if track is None:
+        raise InputError(
+            folder / artifact.SKILL_FILE, "no track stage: run `terrain-runner track` first"
+        )
+    recipe_path = folder / "recipe.yaml"
+    recipe = load_recipe(recipe_path)
+    setup = setup_for(recipe.skill, recipe.feedback, recipe_path)
+    model = scene_model(track["config"]["course"])
+    F = int(round(track["config"]["samcon"]["fragment_duration"] / model.opt.timestep))
+    metrics = track.get("metrics") or {}
+    if recipe.skill == "run":
+        if "cycle_start_fragment" not in metrics:
+            raise InputError(
+                folder / artifact.SKILL_FILE,
+                "no cycle metrics: run `terrain-runner evaluate run --stage track`",
+            )
+        ref = run_reference(
+            folder,
+            cycle_start=int(metrics["cycle_start_fragment"]),
+            cycle_fragments=int(metrics["cycle_fragments"]),
+            F=F,
+            dt=model.opt.timestep,
+        )
+    else:
+        raise InputError(recipe_path, f"feedback for {recipe.skill!r} is not built yet (run only)")
+    return recipe.skill, track, model, ref, setup
+
+
+def make_learner(
+    folder: Path, model, ref: FeedbackReference, setup: FeedbackSetup, *, nthread=None
+):
+    loop = ClosedLoop(
+        model, ref, setup.structure, control_steps=setup.control_steps, nthread=nthread
+    )
+    ep = loop.simulate(ref.start_state[None], ref.K)
+    targets = run_targets(ref, ep)
+    learner = FeedbackLearner(
+        loop,
+        ref.start_state,
+        targets,
+        setup.learn,
+        init=FeedbackPolicy.zero(setup.structure),
+        out_dir=folder,
+    )
+    return loop, targets, learner
+
+
+def run(args: argparse.Namespace) -> int:
+    folder = skill_folder(args.skill)
+    skill, track, model, ref, setup = load_setup(folder)
+    loop, targets, learner = make_learner(folder, model, ref, setup, nthread=args.threads)
+    resumed = False
+    if args.fresh:
+        (folder / CHECKPOINT).unlink(missing_ok=True)
+    else:
+        resumed = learner.load_checkpoint()
+    total = setup.learn.total_generations
+    stop_at = (
+        total if args.generations is None else min(total, learner.generation + args.generations)
+    )
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=learner.generation, desc=f"feedback {skill}", unit="gen")
+        if resumed:
+            bar.write(f"resumed from {folder / CHECKPOINT} at generation {learner.generation}")
+    while learner.generation < stop_at:
+        rec = learner.step()
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(
+                stage=rec["stage_cycles"],
+                cycles=f"{rec['best_cycles_mean']:.1f}",
+                f=f"{rec['best_f']:.2f}",
+            )
+        else:
+            print(
+                f"gen {rec['generation']} stage {rec['stage_cycles']} best {rec['best_f']:.3f} "
+                f"cycles {rec['best_cycles_mean']:.2f} (min {rec['best_cycles_min']:.2f}) "
+                f"sigma {rec['sigma']:.3f} core-s {rec['core_seconds']:.0f}",
+                flush=True,
+            )
+    if bar is not None:
+        bar.close()
+    entry = finish(folder, skill, learner, setup, targets)
+    state = "complete" if entry["complete"] else f"partial, generation {learner.generation}/{total}"
+    print(
+        f"{skill}: feedback {state}; wrote {folder / POLICY_FILE} and the feedback stage of skill.json"
+    )
+    return 0
+
+
+def finish(
+    folder: Path, skill: str, learner: FeedbackLearner, setup: FeedbackSetup, targets
+) -> dict:
+    """Store the current policy and the stage record (also for a partial run)."""
+    learner.policy.save(folder / POLICY_FILE)
+    entry = {
+        "complete": learner.done,
+        "config": setup.to_dict(),
+        "targets": {
+            "turn_rad": targets.turn,
+            "speed_mps": targets.speed,
+            "step_frequency_hz": targets.step_frequency,
+            "cycle_s": targets.cycle_duration,
+        },
+        "provenance": {
+            "terrain_runner": __version__,
+            "mujoco": mujoco.__version__,
+            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "command": f"terrain-runner feedback {skill}",
+            "generation": learner.generation,
+            "stage_cycles": setup.learn.stages[learner.stage],
+            "history": learner.history,
+        },
+        "compute": {
+            "core_seconds": learner.core_seconds,
+            "wall_seconds": learner.wall_seconds,
+            "sim_steps": int(learner.loop.steps_simulated),
+            "machine": f"{platform.machine()} {os.cpu_count()} cpus",
+        },
+    }
+    doc = artifact.read_skill_json(folder)
+    old = doc["stages"].get("feedback") or {}
+    if "metrics" in old and old.get("provenance", {}).get("generation") == learner.generation:
+        entry["metrics"] = old["metrics"]
+    artifact.write_stage(folder, "feedback", entry)
+    _plot(folder / "feedback_learning.png", learner.history, skill)
+    return entry
+
+
+def _plot(path: Path, history: list[dict], skill: str) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    if not history:
+        return
+    g = [h["generation"] for h in history]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2), dpi=110)
+    ax[0].plot(g, [h["best_f"] for h in history], label="best")
+    ax[0].plot(g, [h["median_f"] for h in history], label="median", alpha=0.6)
+    ax[0].set_xlabel("generation")
+    ax[0].set_ylabel("Eq. 8 cost")
+    ax[0].legend(fontsize=7)
+    ax[1].plot(g, [h["best_cycles_mean"] for h in history], label="best candidate, mean")
+    ax[1].plot(g, [h["best_cycles_min"] for h in history], label="best candidate, worst trial")
+    ax[1].plot(g, [h["stage_cycles"] for h in history], "k--", lw=1, label="stage goal")
+    ax[1].set_xlabel("generation")
+    ax[1].set_ylabel("cycles survived (noisy starts)")
+    ax[1].legend(fontsize=7)
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.suptitle(f"{skill}: feedback learning (CMA-ES)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

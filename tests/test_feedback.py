@@ -1,0 +1,232 @@
+"""Reduced-order feedback: the control law, its storage, closed-loop simulation, CMA resume."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from terrain_runner.character import skeleton
+from terrain_runner.feedback.closedloop import ClosedLoop, Push, perturb_states, run_reference
+from terrain_runner.feedback.evaluate import half_force
+from terrain_runner.feedback.learn import FeedbackLearner, LearnConfig
+from terrain_runner.feedback.objective import run_cost, run_targets
+from terrain_runner.feedback.policy import FeedbackPolicy, FeedbackStructure, factor, role_joint
+from terrain_runner.feedback.sensing import mirror_sign, sensor_vector
+from terrain_runner.feedback.skills import DEFAULT_STRUCTURES
+from terrain_runner.tracking import artifact
+
+from conftest import REPO
+
+RUN = DEFAULT_STRUCTURES["run"]
+RUN_DIR = REPO / "skills" / "run"
+
+
+def test_roles_resolve_in_the_right_stance_frame():
+    assert role_joint("stance_hip") == "right_hip"
+    assert role_joint("swing_hip") == "left_hip"
+    assert role_joint("chest") == "chest"
+    with pytest.raises(ValueError, match="unknown action role"):
+        role_joint("stance_tail")
+
+
+def test_paper_run_structure_has_63_parameters():
+    p = FeedbackPolicy.zero(RUN)
+    assert (RUN.m, RUN.n(0), RUN.rank) == (9, 12, 3)
+    assert p.n_params(factored=True) == 63  # r (m + n), §3
+    assert p.n_params(factored=False) == 108
+
+
+def test_factor_recovers_a_rank_r_matrix():
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(9, 3)) @ rng.normal(size=(3, 12))
+    A, B = factor(M, 3)
+    np.testing.assert_allclose(A @ B, M, atol=1e-10)
+    p = FeedbackPolicy(RUN, (M,), np.zeros((1, 9)))
+    x = p.to_params(factored=True)
+    np.testing.assert_allclose(p.with_params(x, factored=True).M[0], M, atol=1e-10)
+
+
+def test_left_stance_action_is_the_mirror_of_the_right():
+    """One matrix serves both sides: mirrored deviation in, mirrored action out."""
+    rng = np.random.default_rng(1)
+    p = FeedbackPolicy(RUN, (rng.normal(0, 0.05, (9, 12)),), np.zeros((1, 9)))
+    ds = rng.normal(0, 0.05, (4, 12))
+    right = p.delta_ctrl(ds, 0, np.zeros(4, bool), skeleton.NU)
+    left = p.delta_ctrl(ds * mirror_sign(RUN.sensors[0]), 0, np.ones(4, bool), skeleton.NU)
+    np.testing.assert_allclose(left, skeleton.mirror_action(right), atol=1e-12)
+    # right stance: only the left hip (swing), right hip (stance) and chest move
+    moved = {j.name for j in skeleton.JOINTS if np.any(right[:, j.ctrl_adr : j.ctrl_adr + j.nv])}
+    assert moved == {"left_hip", "right_hip", "chest"}
+
+
+def test_actions_are_clipped():
+    p = FeedbackPolicy(RUN, (np.full((9, 12), 10.0),), np.zeros((1, 9)))
+    out = p.delta_ctrl(np.ones((1, 12)), 0, np.zeros(1, bool), skeleton.NU)
+    assert np.abs(out).max() == pytest.approx(RUN.action_limit)
+
+
+def test_policy_round_trips_through_npz(tmp_path):
+    rng = np.random.default_rng(2)
+    p = FeedbackPolicy(RUN, (rng.normal(size=(9, 12)),), rng.normal(size=(1, 9)))
+    p.save(tmp_path / "f.npz")
+    q = FeedbackPolicy.load(tmp_path / "f.npz", RUN)
+    np.testing.assert_array_equal(q.M[0], p.M[0])
+    np.testing.assert_array_equal(q.a_hat, p.a_hat)
+    with pytest.raises(ValueError, match="M_0"):
+        FeedbackPolicy.load(tmp_path / "f.npz", DEFAULT_STRUCTURES["jump"])
+
+
+@pytest.fixture(scope="module")
+def run_setup(model):
+    metrics = artifact.read_skill_json(RUN_DIR)["stages"]["track"]["metrics"]
+    ref = run_reference(
+        RUN_DIR,
+        cycle_start=metrics["cycle_start_fragment"],
+        cycle_fragments=metrics["cycle_fragments"],
+        F=50,
+        dt=model.opt.timestep,
+    )
+    return ref, ClosedLoop(model, ref, RUN, nthread=2)
+
+
+def test_open_loop_closed_loop_sim_is_the_stored_reference(model, run_setup):
+    """With no feedback, the closed-loop simulator replays ã exactly as tracking stored it."""
+    ref, loop = run_setup
+    ep = loop.simulate(ref.start_state[None], ref.K)
+    arrays = artifact.load_tracking(RUN_DIR)
+    i0 = int(round((ref.start_state[0] - arrays["start_state"][0]) / ref.fragment_duration))
+    stored = arrays["frame_states"][i0 : i0 + ref.K + 1, 1:4]
+    np.testing.assert_array_equal(ep.boundary[0], stored)
+    # a zero policy is open loop
+    zero = FeedbackPolicy.zero(RUN)
+    ep0 = loop.simulate(ref.start_state[None], ref.K, M=[zero.M[0][None]], a_hat=zero.a_hat[None])
+    np.testing.assert_array_equal(ep0.boundary, ep.boundary)
+
+
+def test_stance_schedule_alternates_by_half_cycle(run_setup):
+    ref, _ = run_setup
+    assert set(ref.stance) == {0, 1}
+    assert (ref.stance[: ref.K // 2] != ref.stance[ref.K // 2 :]).all()
+
+
+def test_reference_steps_at_the_clip_rate(run_setup):
+    ref, loop = run_setup
+    ep = loop.simulate(ref.start_state[None], ref.K)
+    t = run_targets(ref, ep)
+    assert t.step_frequency == pytest.approx(2 / ref.duration)  # two steps a cycle
+    assert 3.0 < t.speed < 5.0
+
+
+def test_a_hard_push_knocks_the_open_loop_run_over(model, run_setup):
+    ref, loop = run_setup
+    start = np.repeat(ref.start_state[None], 2, axis=0)
+    push = Push(start=np.array([10, 10]), force=np.array([[0.0, 0.0], [0.0, 600.0]]))
+    ep = loop.simulate(start, ref.K, push=push)
+    assert ep.fall_step[0] == -1  # unpushed: the reference survives a cycle
+    assert 0 <= ep.fall_step[1] < ref.K * ref.F
+
+
+def test_start_noise_has_the_requested_size(model, run_setup):
+    ref, _ = run_setup
+    rng = np.random.default_rng(0)
+    s = perturb_states(model, ref.start_state, 400, rng)
+    dv = s[:, 1 + model.nq : 1 + model.nq + 3] - ref.start_state[1 + model.nq : 1 + model.nq + 3]
+    assert dv.std() == pytest.approx(0.2, rel=0.1)
+    a = skeleton.JOINT_BY_NAME["right_knee"].qpos_adr + 1
+    assert (s[:, a] - ref.start_state[a]).std() == pytest.approx(0.05, rel=0.1)
+
+
+def test_cost_rewards_survival(run_setup):
+    ref, loop = run_setup
+    ep = loop.simulate(ref.start_state[None], 2 * ref.K)
+    t = run_targets(ref, ep)
+    cost_long, terms = run_cost(ep, ref, t, n_cycles=20)
+    cost_short, _ = run_cost(ep, ref, t, n_cycles=2)
+    assert cost_long[0] > cost_short[0]
+    assert terms["cycles"][0] <= 2.0
+
+
+def _tiny(seed=0):
+    return LearnConfig(
+        stages=(1, 2), full_generations=2, refine_generations=1, popsize=4, trials=2, seed=seed
+    )
+
+
+def test_learner_is_deterministic_and_resumes(tmp_path, run_setup):
+    ref, loop = run_setup
+    tg = run_targets(ref, loop.simulate(ref.start_state[None], ref.K))
+
+    def learner(out):
+        return FeedbackLearner(
+            loop, ref.start_state, tg, _tiny(), init=FeedbackPolicy.zero(RUN), out_dir=out
+        )
+
+    a = learner(tmp_path / "a")
+    (tmp_path / "a").mkdir()
+    while not a.done:
+        a.step()
+    # killed after one generation, then resumed by a fresh learner
+    (tmp_path / "b").mkdir()
+    b = learner(tmp_path / "b")
+    b.step()
+    c = learner(tmp_path / "b")
+    assert c.load_checkpoint() and c.generation == 1
+    while not c.done:
+        c.step()
+    assert [h["generation"] for h in c.history] == [0, 1, 2]
+    strip = [{k: v for k, v in h.items() if k != "core_seconds"} for h in (a.history[0], c.history[0])]
+    assert strip[0] == strip[1]
+    # the same seed from scratch gives the same policy
+    d = learner(tmp_path / "d")
+    (tmp_path / "d").mkdir()
+    while not d.done:
+        d.step()
+    np.testing.assert_array_equal(d.policy.M[0], a.policy.M[0])
+    assert np.linalg.matrix_rank(a.policy.M[0]) <= RUN.rank  # factored at the end
+
+
+def test_half_force_interpolates():
+    assert half_force([50, 100, 150], [1.0, 0.8, 0.2]) == pytest.approx(125.0)
+    assert half_force([50, 100], [1.0, 0.9]) is None
+    assert half_force([50, 100], [0.3, 0.1]) == 0.0
+
+
+def test_feedback_cli_trains_and_evaluates(tmp_path, capsys):
+    from terrain_runner.cli import main
+
+    folder = tmp_path / "run"
+    shutil.copytree(RUN_DIR, folder, ignore=shutil.ignore_patterns("feedback*"))
+    recipe = (folder / "recipe.yaml").read_text()
+    recipe = recipe.split("\nfeedback:")[0]
+    recipe += (
+        "\nfeedback:\n  learn: {full_generations: 1, refine_generations: 1, trials: 2,"
+        " popsize: 4, stages: [1]}\n"
+    )
+    (folder / "recipe.yaml").write_text(recipe)
+    assert main(["feedback", str(folder), "--quiet", "--threads", "1"]) == 0
+    assert (folder / "feedback.npz").is_file()
+    out = tmp_path / "fb.json"
+    assert main(["evaluate", str(folder), "--stage", "feedback", "--trials", "2",
+                 "--json", str(out)]) == 0
+    m = json.loads(out.read_text())
+    for mode in ("open_loop", "closed_loop"):
+        assert 0.0 <= m[mode]["start_noise_success"] <= 1.0
+        assert set(m[mode]["push_success"]) == {"50", "100", "150", "200", "300"}
+    doc = json.loads((folder / "skill.json").read_text())
+    assert doc["stages"]["feedback"]["complete"] is True
+    assert doc["stages"]["feedback"]["compute"]["core_seconds"] > 0
+
+
+def test_feedback_cli_rejects_a_bad_feedback_section(tmp_path, capsys):
+    from terrain_runner.cli import main
+
+    folder = tmp_path / "run"
+    shutil.copytree(RUN_DIR, folder, ignore=shutil.ignore_patterns("feedback*"))
+    with open(folder / "recipe.yaml", "a") as f:
+        f.write("\nfeedback:\n  actions: [stance_tail]\n")
+    assert main(["feedback", str(folder), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "recipe.yaml" in err and "stance_tail" in err and "Traceback" not in err
