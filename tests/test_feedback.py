@@ -7,18 +7,17 @@ import shutil
 
 import numpy as np
 import pytest
+from conftest import REPO
 
 from terrain_runner.character import skeleton
 from terrain_runner.feedback.closedloop import ClosedLoop, Push, perturb_states, run_reference
 from terrain_runner.feedback.evaluate import half_force
 from terrain_runner.feedback.learn import FeedbackLearner, LearnConfig
 from terrain_runner.feedback.objective import run_cost, run_targets
-from terrain_runner.feedback.policy import FeedbackPolicy, FeedbackStructure, factor, role_joint
-from terrain_runner.feedback.sensing import mirror_sign, sensor_vector
+from terrain_runner.feedback.policy import FeedbackPolicy, factor, role_joint
+from terrain_runner.feedback.sensing import mirror_sign
 from terrain_runner.feedback.skills import DEFAULT_STRUCTURES
 from terrain_runner.tracking import artifact
-
-from conftest import REPO
 
 RUN = DEFAULT_STRUCTURES["run"]
 RUN_DIR = REPO / "skills" / "run"
@@ -177,7 +176,9 @@ def test_learner_is_deterministic_and_resumes(tmp_path, run_setup):
     while not c.done:
         c.step()
     assert [h["generation"] for h in c.history] == [0, 1, 2]
-    strip = [{k: v for k, v in h.items() if k != "core_seconds"} for h in (a.history[0], c.history[0])]
+    strip = [
+        {k: v for k, v in h.items() if k != "core_seconds"} for h in (a.history[0], c.history[0])
+    ]
     assert strip[0] == strip[1]
     # the same seed from scratch gives the same policy
     d = learner(tmp_path / "d")
@@ -209,8 +210,10 @@ def test_feedback_cli_trains_and_evaluates(tmp_path, capsys):
     assert main(["feedback", str(folder), "--quiet", "--threads", "1"]) == 0
     assert (folder / "feedback.npz").is_file()
     out = tmp_path / "fb.json"
-    assert main(["evaluate", str(folder), "--stage", "feedback", "--trials", "2",
-                 "--json", str(out)]) == 0
+    assert (
+        main(["evaluate", str(folder), "--stage", "feedback", "--trials", "2", "--json", str(out)])
+        == 0
+    )
     m = json.loads(out.read_text())
     for mode in ("open_loop", "closed_loop"):
         assert 0.0 <= m[mode]["start_noise_success"] <= 1.0
