@@ -13,7 +13,7 @@ from terrain_runner.character import skeleton
 from terrain_runner.feedback.closedloop import ClosedLoop, Push, perturb_states, run_reference
 from terrain_runner.feedback.evaluate import half_force
 from terrain_runner.feedback.learn import FeedbackLearner, LearnConfig
-from terrain_runner.feedback.objective import run_cost, run_targets
+from terrain_runner.feedback.objective import RunObjective, RunWeights, run_cost, run_targets
 from terrain_runner.feedback.policy import FeedbackPolicy, factor, role_joint
 from terrain_runner.feedback.sensing import mirror_sign
 from terrain_runner.feedback.skills import DEFAULT_STRUCTURES
@@ -160,7 +160,12 @@ def test_learner_is_deterministic_and_resumes(tmp_path, run_setup):
 
     def learner(out):
         return FeedbackLearner(
-            loop, ref.start_state, tg, _tiny(), init=FeedbackPolicy.zero(RUN), out_dir=out
+            loop,
+            ref.start_state,
+            RunObjective(ref, tg, RunWeights()),
+            _tiny(),
+            init=FeedbackPolicy.zero(RUN),
+            out_dir=out,
         )
 
     a = learner(tmp_path / "a")

@@ -1,13 +1,16 @@
 # The run skill: the DeepMimic run loop (a 0.8 s, two-step cycle).
 # Its second step is a mirror of its first with a seam between them, and its
 # CoM jumps sideways at each step; we rebuild it as a left/right symmetric
-# cycle from its first step, smooth the CoM sway, start it in mid-flight
-# (frame 8, where the velocity is well defined) and track three cycles.
+# cycle from its first step, smooth the CoM sway, smooth the CoM height (its
+# CoM drops 4 cm in one frame at touch-down, then rises: no simulated body can
+# follow that), start it in mid-flight (frame 8, where the velocity is well
+# defined) and track three cycles.
 skill: run
 clip: deepmimic/humanoid3d_run.txt
 edits:
   - symmetric_cycle: {}
   - smooth_lateral_com: {}
+  - smooth_vertical_com: {harmonics: 4}
   - shift_phase: {frames: 8}
   - looped: {cycles: 3}
 course: flat
@@ -23,3 +26,21 @@ samcon:
   cycle_fragments: 8
   closure_weight: 20
   seed: 0
+# Feedback (terrain-runner feedback run): the paper's sets, s = {q_0, c, ċ, d}
+# and a = {swing hip, stance hip, waist}, r = 3, acting at fragment starts.
+# CMA-ES with noisy starts in every generation, a curriculum on the noise
+# (0.4 of the test's at the 2-cycle stage halved the median cost after 60
+# generations against full noise from the start), full matrix first, then
+# factored.
+feedback:
+  control_steps: 50
+  learn:
+    stages: [2, 5, 10, 20]
+    stage_noise: [0.4, 0.7, 1.0, 1.0]
+    full_generations: 400
+    refine_generations: 100
+    popsize: 16
+    trials: 8
+    sigma0: 0.2
+    resample_every: 3
+    seed: 0

@@ -21,7 +21,7 @@ import numpy as np
 
 from terrain_runner.character import skeleton
 from terrain_runner.feedback.policy import FeedbackStructure, delta_ctrl_batch
-from terrain_runner.feedback.sensing import StateSensor, sensor_vector
+from terrain_runner.feedback.sensing import StateSensor, mirror_sign, scale_vector, sensor_vector
 from terrain_runner.motion import quat
 from terrain_runner.sim.features import contact_sensor_slice
 from terrain_runner.sim.rollout import BatchRollout
@@ -126,6 +126,12 @@ class Episode:
       head: ``(b, G + 1, 3)`` head relative to the CoM, facing frame (Eq. 8's d_h).
       touchdowns: ``(b, G)`` foot touch-downs per fragment.
       action_size: ``(b,)`` mean |δa| (rad) over the acted fragments.
+      deviation: ``(b,)`` mean norm of the scaled deviation δs/σ_s over the
+        control points before the fall: how far from the reference it ran.
+      states: ``(b, n_points + 1, nstate)`` states at the control points (NaN
+        after a fall), when asked for.
+      boundary_deviation: ``(b, G + 1, n_max)`` the scaled deviation δs/σ_s
+        (right-stance frame) at each fragment boundary, NaN after a fall.
     """
 
     fall_step: np.ndarray
@@ -135,6 +141,9 @@ class Episode:
     head: np.ndarray
     touchdowns: np.ndarray
     action_size: np.ndarray
+    deviation: np.ndarray
+    states: np.ndarray | None = None
+    boundary_deviation: np.ndarray | None = None
 
     @property
     def survived(self) -> np.ndarray:
@@ -220,6 +229,9 @@ class ClosedLoop:
         a_hat: np.ndarray | None = None,
         push: Push | None = None,
         frame_heading: np.ndarray | float | None = None,
+        start_fragment: int = 0,
+        first_action: np.ndarray | None = None,
+        record_states: bool = False,
     ) -> Episode:
         """Run ``b`` rollouts for ``n_fragments`` control fragments.
 
@@ -230,6 +242,11 @@ class ClosedLoop:
           push: optional pushes, one per rollout.
           frame_heading: the desired direction of travel (rad, scalar or
             ``(b,)``), which the policy senses in; default the reference's.
+          start_fragment: the reference fragment the start states are at.
+          first_action: ``(b, m)`` actions (right-stance frame, like the
+            policy's output) held over the first fragment instead of the
+            policy's: the samples of guided learning.
+          record_states: keep the state at every control point (``Episode.states``).
         """
         m, ref, s = self.model, self.ref, self.structure
         F = ref.F
@@ -244,6 +261,10 @@ class ClosedLoop:
         touch = np.zeros((b, G), int)
         act_sum = np.zeros(b)
         act_n = np.zeros(b)
+        dev_sum = np.zeros(b)
+        dev_n = np.zeros(b)
+        n_max = max(s.n(p) for p in range(s.n_phases))
+        bdev = np.full((b, G + 1, n_max), np.nan)
         off_steps = np.full((b, 2), TOUCH_GAP)  # a contact at the very start counts as a step
         if a_hat is None:
             a_hat = np.zeros((1, s.n_phases, s.m))
@@ -254,13 +275,20 @@ class ClosedLoop:
         c = self.control_steps
         per_frag = ref.F // c
         n_ref = len(self._s_ref[0]) - 1  # control points per pass of the reference
+        j0 = start_fragment * per_frag
+        states_rec = (
+            np.full((b, G * per_frag + 1, state.shape[1]), np.nan) if record_states else None
+        )
         for j in range(G * per_frag + 1):
             ids = np.flatnonzero(alive)
             if len(ids) == 0:
                 break
+            if record_states:
+                states_rec[ids, j] = state[ids]
             g, o = divmod(j, per_frag)  # fragment, control point within it
-            k = g % ref.K if ref.cyclic else min(g, ref.K - 1)
-            jr = j % n_ref if ref.cyclic else min(j, n_ref)
+            gr = start_fragment + g
+            k = gr % ref.K if ref.cyclic else min(gr, ref.K - 1)
+            jr = (j0 + j) % n_ref if ref.cyclic else min(j0 + j, n_ref)
             stance = np.full(len(ids), ref.stance[k])
             sens = self.sense(state[ids], stance, frame[ids])
             if o == 0:
@@ -268,13 +296,25 @@ class ClosedLoop:
                 boundary[ids, g] = qpos[:, 0:3]
                 heading[ids, g] = sens.heading
                 head[ids, g] = sens.head
+            ph = int(ref.phase[k])
+            parts = s.sensors[ph]
+            ds = sensor_vector(sens, parts, stance) - self._s_ref[ph][jr]
+            xs = ds / scale_vector(parts)
+            dev_sum[ids] += np.linalg.norm(xs, axis=1)
+            dev_n[ids] += 1
+            if o == 0:
+                if s.mirror:
+                    xs = np.where((stance == 1)[:, None], xs * mirror_sign(parts), xs)
+                bdev[ids, g, : xs.shape[1]] = xs
             if j == G * per_frag:
                 break
             u = np.broadcast_to(ref.ctrl[k, o * c : (o + 1) * c], (len(ids), c, m.nu)).copy()
-            if M is not None:
-                ph = int(ref.phase[k])
-                parts = s.sensors[ph]
-                ds = sensor_vector(sens, parts, stance) - self._s_ref[ph][jr]
+            if first_action is not None and g == 0:
+                da = delta_ctrl_batch(
+                    s, np.zeros((1, s.m, s.n(ph))), first_action[ids], ds, ph, stance == 1, m.nu
+                )
+                u += da[:, None, :]
+            elif M is not None:
                 Mk = M[ph] if len(M[ph]) == 1 else M[ph][ids]
                 da = delta_ctrl_batch(s, Mk, a_hat[ids, ph], ds, ph, stance == 1, m.nu)
                 u += da[:, None, :]
@@ -319,6 +359,9 @@ class ClosedLoop:
             head=head,
             touchdowns=touch,
             action_size=np.where(act_n > 0, act_sum / np.maximum(act_n, 1), 0.0),
+            deviation=dev_sum / np.maximum(dev_n, 1),
+            states=states_rec,
+            boundary_deviation=bdev,
         )
 
 

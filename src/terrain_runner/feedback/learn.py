@@ -29,7 +29,7 @@ import cma
 import numpy as np
 
 from terrain_runner.feedback.closedloop import ClosedLoop, perturb_states
-from terrain_runner.feedback.objective import RunTargets, RunWeights, run_cost
+from terrain_runner.feedback.objective import RunWeights
 from terrain_runner.feedback.policy import FeedbackPolicy
 
 CHECKPOINT = "feedback_checkpoint.npz"
@@ -42,6 +42,8 @@ class LearnConfig:
 
     Attributes:
       stages: N_d, cycles to survive, per stage of increasing difficulty.
+      stage_noise: start-noise multiplier per stage (a curriculum: find a
+        stable cycle from small errors first); empty is 1 for every stage.
       full_generations: generations on the full matrix before factoring.
       refine_generations: generations on the rank-r factors after.
       popsize: CMA population.
@@ -60,6 +62,7 @@ class LearnConfig:
     """
 
     stages: tuple[int, ...] = (2, 5, 10, 20)
+    stage_noise: tuple[float, ...] = ()
     full_generations: int = 60
     refine_generations: int = 30
     popsize: int = 16
@@ -77,6 +80,7 @@ class LearnConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["stages"] = list(self.stages)
+        d["stage_noise"] = list(self.stage_noise)
         return d
 
     @classmethod
@@ -84,9 +88,19 @@ class LearnConfig:
         d = dict(d)
         if "stages" in d:
             d["stages"] = tuple(int(x) for x in d["stages"])
+        if "stage_noise" in d:
+            d["stage_noise"] = tuple(float(x) for x in d["stage_noise"])
         if "weights" in d and isinstance(d["weights"], dict):
             d["weights"] = RunWeights(**d["weights"])
         return cls(**d)
+
+    def __post_init__(self) -> None:
+        if self.stage_noise and len(self.stage_noise) != len(self.stages):
+            raise ValueError(
+                f"stage_noise has {len(self.stage_noise)} entries for {len(self.stages)} stages"
+            )
+        if self.popsize < 2 or self.trials < 1 or self.resample_every < 1:
+            raise ValueError("popsize must be >= 2, trials and resample_every >= 1")
 
     @property
     def total_generations(self) -> int:
@@ -100,7 +114,7 @@ class FeedbackLearner:
         self,
         loop: ClosedLoop,
         start_state: np.ndarray,
-        targets: RunTargets,
+        objective,
         config: LearnConfig,
         *,
         init: FeedbackPolicy,
@@ -108,7 +122,7 @@ class FeedbackLearner:
     ):
         self.loop = loop
         self.start_state = np.asarray(start_state, float)
-        self.targets = targets
+        self.objective = objective  # (episode, goal) -> (cost, progress)
         self.cfg = config
         self.policy = init
         self.out_dir = Path(out_dir) if out_dir is not None else None
@@ -174,8 +188,8 @@ class FeedbackLearner:
             "factored": self.factored,
             "best_f": float(f[i]),
             "median_f": float(np.median(f)),
-            "best_cycles_mean": float(info["cycles"][i].mean()),
-            "best_cycles_min": float(info["cycles"][i].min()),
+            "best_cycles_mean": float(info["progress"][i].mean()),
+            "best_cycles_min": float(info["progress"][i].min()),
             "sigma": float(es.sigma),
         }
         # the best of this generation becomes the policy (on this stage's measure)
@@ -183,7 +197,7 @@ class FeedbackLearner:
             self.best_f = float(f[i])
             self.best_x = X[i].copy()
         self.policy = self.policy_of(X[i], self.factored)
-        if info["cycles"][i].mean() >= n_d * 0.999 and self.stage < len(self.cfg.stages) - 1:
+        if info["progress"][i].mean() >= n_d * 0.999 and self.stage < len(self.cfg.stages) - 1:
             self.stage += 1
             self.best_f = np.inf  # costs of different stages do not compare
         self.generation += 1
@@ -202,13 +216,14 @@ class FeedbackLearner:
     def noise(self, generation: int) -> tuple[np.ndarray, object]:
         """The generation's shared start states and pushes."""
         rng = np.random.default_rng([self.cfg.seed, generation // self.cfg.resample_every])
+        scale = self.cfg.stage_noise[self.stage] if self.cfg.stage_noise else 1.0
         starts = perturb_states(
             self.loop.model,
             self.start_state,
             self.cfg.trials,
             rng,
-            joint_sigma=self.cfg.joint_sigma,
-            root_vel_sigma=self.cfg.root_vel_sigma,
+            joint_sigma=self.cfg.joint_sigma * scale,
+            root_vel_sigma=self.cfg.root_vel_sigma * scale,
         )
         push = None
         if self.cfg.push_force > 0 and self.stage == len(self.cfg.stages) - 1:
@@ -237,11 +252,11 @@ class FeedbackLearner:
             from terrain_runner.feedback.closedloop import Push
 
             push = Push(np.tile(push.start, P), np.tile(push.force, (P, 1)), push.steps)
-        ep = self.loop.simulate(st, n_d * self.loop.ref.K, M=M, a_hat=a_hat, push=push)
-        cost, terms = run_cost(ep, self.loop.ref, self.targets, n_d, self.cfg.weights)
+        G = self.objective.n_fragments(n_d)
+        ep = self.loop.simulate(st, G, M=M, a_hat=a_hat, push=push)
+        cost, progress = self.objective(ep, n_d)
         cost = cost.reshape(P, T).mean(axis=1)
-        info = {k: np.asarray(v).reshape(P, T) for k, v in terms.items()}
-        return cost, info
+        return cost, {"progress": np.asarray(progress).reshape(P, T)}
 
     # ---- checkpoint ----------------------------------------------------------
     def save_checkpoint(self) -> None:
@@ -276,7 +291,8 @@ class FeedbackLearner:
         with np.load(path, allow_pickle=False) as z:
             if int(z["version"]) != CHECKPOINT_VERSION:
                 return False
-            if json.loads(str(z["config"])) != json.loads(json.dumps(self.cfg.to_dict())):
+            stored = LearnConfig.from_dict(json.loads(str(z["config"])))
+            if stored.to_dict() != self.cfg.to_dict():
                 return False
             self.generation = int(z["generation"])
             self.stage = int(z["stage"])

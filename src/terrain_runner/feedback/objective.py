@@ -5,8 +5,10 @@ E = w_t (N_d T_c − T_s) + (w_h / T_s) ∫ ‖d_h − d̄_h‖ dt
 
 with the survival time T_s, the head position d_h relative to the CoM (facing
 frame; the integral is sampled at the fragment boundaries), and per completed
-cycle i its turn φ_i, speed v_i and step frequency f_i. The last term is the
+cycle i its turn φ_i, speed v_i and step frequency f_i. The |δa| term is the
 small action-size penalty ALGORITHMS.md §2 found necessary against huge gains.
+An optional dense term, w_s times the mean scaled deviation ‖δs/σ_s‖ from the
+reference, gives CMA a graded signal before the survival time moves at all.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ class RunWeights:
     speed: float = 1.0
     frequency: float = 0.2
     action: float = 1.0
+    deviation: float = 0.0
 
 
 def cycle_stats(ep: Episode, ref: FeedbackReference) -> dict[str, np.ndarray]:
@@ -97,10 +100,33 @@ def run_cost(
     e_cycles = np.where(done.any(1), np.nansum(per_cycle, 1) / np.maximum(done.sum(1), 1), 0.0)
     # a rollout that never completes a cycle pays the worst tracking term as well
     e_cycles = np.where(done.any(1), e_cycles, w.speed * targets.speed)
-    total = w.time * e_time + w.head * np.nan_to_num(e_head) + e_cycles + w.action * ep.action_size
+    total = (
+        w.time * e_time
+        + w.head * np.nan_to_num(e_head)
+        + e_cycles
+        + w.action * ep.action_size
+        + w.deviation * ep.deviation
+    )
     terms = {
         "survival_s": T_s,
         "head_m": e_head,
         "cycles": T_s / targets.cycle_duration,
     }
     return total, terms
+
+
+class RunObjective:
+    """Eq. 8 as the learner's objective: survive ``goal`` cycles (the stage's N_d)."""
+
+    def __init__(self, ref: FeedbackReference, targets: RunTargets, weights: RunWeights):
+        self.ref = ref
+        self.targets = targets
+        self.weights = weights
+
+    def n_fragments(self, goal: int) -> int:
+        return int(goal) * self.ref.K
+
+    def __call__(self, ep: Episode, goal: int) -> tuple[np.ndarray, np.ndarray]:
+        """Cost ``(b,)`` and progress ``(b,)`` (cycles survived; the stage is passed at ``goal``)."""
+        cost, terms = run_cost(ep, self.ref, self.targets, int(goal), self.weights)
+        return cost, terms["cycles"]

@@ -26,7 +26,7 @@ from terrain_runner import __version__
 from terrain_runner.errors import InputError
 from terrain_runner.feedback.closedloop import ClosedLoop, FeedbackReference, run_reference
 from terrain_runner.feedback.learn import CHECKPOINT, FeedbackLearner
-from terrain_runner.feedback.objective import run_targets
+from terrain_runner.feedback.objective import RunObjective, run_targets
 from terrain_runner.feedback.policy import FeedbackPolicy
 from terrain_runner.feedback.skills import FeedbackSetup, setup_for
 from terrain_runner.tracking import artifact
@@ -91,10 +91,11 @@ def make_learner(
     )
     ep = loop.simulate(ref.start_state[None], ref.K)
     targets = run_targets(ref, ep)
+    objective = RunObjective(ref, targets, setup.learn.weights)
     learner = FeedbackLearner(
         loop,
         ref.start_state,
-        targets,
+        objective,
         setup.learn,
         init=FeedbackPolicy.zero(setup.structure),
         out_dir=folder,
