@@ -238,3 +238,42 @@ def test_feedback_cli_rejects_a_bad_feedback_section(tmp_path, capsys):
     assert main(["feedback", str(folder), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "recipe.yaml" in err and "stance_tail" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("skill", ["jump", "vault", "drop-roll"])
+def test_clearing_reference_passes_its_own_task_check(skill):
+    """The tracked reference, replayed with no feedback, does its task; a hard push spoils it."""
+    from pathlib import Path
+
+    from terrain_runner.feedback.clearing import ClearingTask
+    from terrain_runner.feedback.train import load_setup, make_loop
+
+    _, _, model, ref, setup = load_setup(Path(REPO / "skills" / skill))
+    loop = make_loop(skill, model, ref, setup, nthread=2)
+    task = ClearingTask(skill, loop)
+    start = np.repeat(ref.start_state[None], 2, axis=0)
+    push = Push(start=np.array([0, 100]), force=np.array([[0.0, 0.0], [0.0, 900.0]]), steps=50)
+    ep = loop.simulate(start, ref.K, push=push, record_steps=True)
+    ok, details = task.check(ep)
+    assert ok[0], {k: bool(v[0]) for k, v in details.items()}
+    assert not ok[1]
+    cost, progress = task(ep)
+    assert cost[0] < cost[1] and progress[0] == 1.0
+
+
+def test_guided_regression_recovers_a_linear_law(run_setup):
+    from terrain_runner.feedback.guided import GuidedConfig, GuidedLearner
+
+    ref, loop = run_setup
+    one = ClosedLoop(loop.model, ref, RUN, nthread=1)
+    g = GuidedLearner(
+        one, ref.start_state, GuidedConfig(eval_starts=1, ridge=1e-6), FeedbackPolicy.zero(RUN)
+    )
+    rng = np.random.default_rng(0)
+    M = rng.normal(0, 0.1, (9, 12))
+    a = rng.normal(0, 0.05, 9)
+    X = rng.normal(size=(400, 12))
+    p = g.fit(X, X @ M.T + a)
+    np.testing.assert_allclose(p.M[0], M, atol=1e-6)
+    np.testing.assert_allclose(p.a_hat[0], a, atol=1e-6)
+    assert g.r2 == pytest.approx(1.0)

@@ -24,3 +24,17 @@ samcon:
   recenter: restart
   lookahead: 1
   seed: 0
+# Feedback (terrain-runner feedback jump): the run's sets plus the swing foot
+# relative to the root (§3), acting at fragment starts; Eq. 10 with the task
+# check of skills' feedback (feet on the step top, upright at the end).
+feedback:
+  control_steps: 50
+  learn:
+    stages: [1]
+    full_generations: 80
+    refine_generations: 30
+    popsize: 16
+    trials: 8
+    sigma0: 0.2
+    resample_every: 2
+    seed: 0

@@ -132,6 +132,10 @@ class Episode:
         after a fall), when asked for.
       boundary_deviation: ``(b, G + 1, n_max)`` the scaled deviation δs/σ_s
         (right-stance frame) at each fragment boundary, NaN after a fall.
+      steps: per-step records when asked for: ``root`` (b, S, 3), ``contacts``
+        (b, S, nbody; one step behind, as MuJoCo's sensors), ``sites`` and
+        ``sensordata``; NaN (or False) after a fall.
+      end_state: ``(b, nstate)`` the last state (at the fall, for a fallen one).
     """
 
     fall_step: np.ndarray
@@ -144,6 +148,8 @@ class Episode:
     deviation: np.ndarray
     states: np.ndarray | None = None
     boundary_deviation: np.ndarray | None = None
+    steps: dict | None = None
+    end_state: np.ndarray | None = None
 
     @property
     def survived(self) -> np.ndarray:
@@ -232,6 +238,7 @@ class ClosedLoop:
         start_fragment: int = 0,
         first_action: np.ndarray | None = None,
         record_states: bool = False,
+        record_steps: bool = False,
     ) -> Episode:
         """Run ``b`` rollouts for ``n_fragments`` control fragments.
 
@@ -247,6 +254,7 @@ class ClosedLoop:
             policy's output) held over the first fragment instead of the
             policy's: the samples of guided learning.
           record_states: keep the state at every control point (``Episode.states``).
+          record_steps: keep per-step records for task checks (``Episode.steps``).
         """
         m, ref, s = self.model, self.ref, self.structure
         F = ref.F
@@ -279,6 +287,15 @@ class ClosedLoop:
         states_rec = (
             np.full((b, G * per_frag + 1, state.shape[1]), np.nan) if record_states else None
         )
+        steps_rec = None
+        if record_steps:
+            S = G * ref.F
+            steps_rec = {
+                "root": np.full((b, S, 3), np.nan),
+                "contacts": np.zeros((b, S, len(self._bad)), bool),
+                "sites": np.full((b, S, len(self.rollout._site_ids), 3), np.nan),
+                "sensordata": np.full((b, S, m.nsensordata), np.nan),
+            }
         for j in range(G * per_frag + 1):
             ids = np.flatnonzero(alive)
             if len(ids) == 0:
@@ -333,6 +350,12 @@ class ClosedLoop:
             res = self.rollout.rollout(state[ids], u, xfrc=xfrc)
             self.steps_simulated += len(ids) * c
             con = res.sensordata[:, :, self._contact_cols] > 0  # (n, c, nbody), one step behind
+            if steps_rec is not None:
+                sl = slice(t0, t0 + c)
+                steps_rec["root"][ids, sl] = res.qpos[:, :, 0:3]
+                steps_rec["contacts"][ids, sl] = con
+                steps_rec["sites"][ids, sl] = res.sites
+                steps_rec["sensordata"][ids, sl] = res.sensordata
             low = res.qpos[:, :, 2] < self.fall_height
             bad = con[:, :, self._bad].any(axis=2) | low
             bad[res.failed] = True
@@ -362,6 +385,8 @@ class ClosedLoop:
             deviation=dev_sum / np.maximum(dev_n, 1),
             states=states_rec,
             boundary_deviation=bdev,
+            steps=steps_rec,
+            end_state=state,
         )
 
 

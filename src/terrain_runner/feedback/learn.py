@@ -253,7 +253,14 @@ class FeedbackLearner:
 
             push = Push(np.tile(push.start, P), np.tile(push.force, (P, 1)), push.steps)
         G = self.objective.n_fragments(n_d)
-        ep = self.loop.simulate(st, G, M=M, a_hat=a_hat, push=push)
+        ep = self.loop.simulate(
+            st,
+            G,
+            M=M,
+            a_hat=a_hat,
+            push=push,
+            record_steps=getattr(self.objective, "needs_steps", False),
+        )
         cost, progress = self.objective(ep, n_d)
         cost = cost.reshape(P, T).mean(axis=1)
         return cost, {"progress": np.asarray(progress).reshape(P, T)}

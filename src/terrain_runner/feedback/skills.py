@@ -34,6 +34,16 @@ DEFAULT_STRUCTURES = {
         rank=3,
     ),
 }
+# The clearing skills' multi-phase sets (§3) come with phase detection; until
+# then they share the jump's single phase.
+DEFAULT_STRUCTURES["vault"] = FeedbackStructure(
+    actions=("swing_hip", "stance_hip", "chest", "stance_knee", "stance_shoulder"),
+    sensors=(RUN_SENSORS + ("swing_foot",),),
+    rank=3,
+)
+DEFAULT_STRUCTURES["drop-roll"] = FeedbackStructure(
+    actions=("swing_hip", "stance_hip", "chest"), sensors=(RUN_SENSORS + ("swing_foot",),), rank=3
+)
 
 
 @dataclass(frozen=True)

@@ -79,19 +79,37 @@ def load_setup(folder: Path):
             dt=model.opt.timestep,
         )
     else:
-        raise InputError(recipe_path, f"feedback for {recipe.skill!r} is not built yet (run only)")
+        from terrain_runner.feedback.clearing import clearing_reference
+
+        ref = clearing_reference(folder, F=F, dt=model.opt.timestep)
     return recipe.skill, track, model, ref, setup
 
 
-def make_learner(
-    folder: Path, model, ref: FeedbackReference, setup: FeedbackSetup, *, nthread=None
-):
-    loop = ClosedLoop(
-        model, ref, setup.structure, control_steps=setup.control_steps, nthread=nthread
+def make_loop(skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *, nthread=None):
+    """The closed-loop simulator with the skill's fall rule."""
+    from terrain_runner.feedback.clearing import ALLOWED, FALL_HEIGHT
+
+    kw = {}
+    if skill in ALLOWED:
+        kw = {"allowed": ALLOWED[skill], "fall_height": FALL_HEIGHT[skill]}
+    return ClosedLoop(
+        model, ref, setup.structure, control_steps=setup.control_steps, nthread=nthread, **kw
     )
-    ep = loop.simulate(ref.start_state[None], ref.K)
-    targets = run_targets(ref, ep)
-    objective = RunObjective(ref, targets, setup.learn.weights)
+
+
+def make_learner(
+    folder: Path, skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *, nthread=None
+):
+    loop = make_loop(skill, model, ref, setup, nthread=nthread)
+    if skill == "run":
+        ep = loop.simulate(ref.start_state[None], ref.K)
+        targets = run_targets(ref, ep)
+        objective = RunObjective(ref, targets, setup.learn.weights)
+    else:
+        from terrain_runner.feedback.clearing import ClearingTask
+
+        targets = None
+        objective = ClearingTask(skill, loop)
     learner = FeedbackLearner(
         loop,
         ref.start_state,
@@ -106,7 +124,7 @@ def make_learner(
 def run(args: argparse.Namespace) -> int:
     folder = skill_folder(args.skill)
     skill, track, model, ref, setup = load_setup(folder)
-    loop, targets, learner = make_learner(folder, model, ref, setup, nthread=args.threads)
+    loop, targets, learner = make_learner(folder, skill, model, ref, setup, nthread=args.threads)
     resumed = False
     if args.fresh:
         (folder / CHECKPOINT).unlink(missing_ok=True)
@@ -157,7 +175,9 @@ def finish(
     entry = {
         "complete": learner.done,
         "config": setup.to_dict(),
-        "targets": {
+        "targets": None
+        if targets is None
+        else {
             "turn_rad": targets.turn,
             "speed_mps": targets.speed,
             "step_frequency_hz": targets.step_frequency,
