@@ -53,6 +53,8 @@ class GuidedConfig:
         it uses every sample, so it is far less noisy than picking one).
       action_cost: λ of the linear label's ‖a‖² (per unit of ‖z‖²).
       seed: noise and sampling seed.
+      sample_seed: a separate seed of the action samples alone (to measure
+        how repeatable the labels are).
     """
 
     iterations: int = 6
@@ -70,6 +72,7 @@ class GuidedConfig:
     label: str = "linear"
     action_cost: float = 1.0
     seed: int = 0
+    sample_seed: int = 0
 
 
 class GuidedLearner:
@@ -115,6 +118,7 @@ class GuidedLearner:
         cfg, loop, ref = self.cfg, self.loop, self.loop.ref
         s = loop.structure
         rng = np.random.default_rng([cfg.seed, self.round])
+        rng_a = np.random.default_rng([cfg.seed, self.round, cfg.sample_seed + 1])
         # 1. states visited by the current policy
         starts = perturb_states(loop.model, self.start_state, cfg.starts, rng)
         M, a = self._M(self.policy)
@@ -134,7 +138,7 @@ class GuidedLearner:
             x, base = self._features(S0, k)
             n = len(S0)
             N = cfg.samples
-            acts = base[:, None, :] + rng.uniform(-cfg.spread, cfg.spread, (n, N, s.m))
+            acts = base[:, None, :] + rng_a.uniform(-cfg.spread, cfg.spread, (n, N, s.m))
             acts[:, 0] = base  # the policy's own action is always a candidate
             acts = np.clip(acts, -s.action_limit, s.action_limit)
             cost = np.empty((n, N))

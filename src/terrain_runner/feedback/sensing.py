@@ -8,7 +8,8 @@ Each skill's s is a concatenation of named 3-vectors (``SENSOR_PARTS``):
 - ``d_stance``: d, the vector from the CoM to the stance ankle;
 - ``swing_foot``: the swing ankle relative to the root (jump, §3);
 - ``stance_hand``/``feet``: the supporting hand, or both feet, relative to the
-  CoM (vault phase 1 and drop-roll phases 2-3).
+  CoM (vault phase 1 and drop-roll phases 2-3);
+- ``root_angvel``: the root's angular velocity (an option beyond the paper's sets).
 
 A deviation δs = s − s̃ is divided by each part's typical size
 (``SENSOR_SCALE``) before it meets the policy matrix, so that one CMA step size
@@ -33,6 +34,8 @@ SENSOR_PARTS = {
     "swing_foot": 3,
     "stance_hand": 3,
     "feet": 6,
+    "root_angvel": 3,
+    "swing_foot_vel": 3,
 }
 #: Typical size of each part's deviation (rad, m, m/s): the unit of the policy's input.
 SENSOR_SCALE = {
@@ -43,9 +46,11 @@ SENSOR_SCALE = {
     "swing_foot": 0.05,
     "stance_hand": 0.05,
     "feet": 0.05,
+    "root_angvel": 0.5,
+    "swing_foot_vel": 0.5,
 }
 #: Whether each part is a position-like vector (mirrors y) or axial (mirrors x and z).
-_AXIAL = {"root_orient"}
+_AXIAL = {"root_orient", "root_angvel"}
 
 
 def vector_size(parts: tuple[str, ...]) -> int:
@@ -77,7 +82,7 @@ def sensor_vector(s: Sensors, parts: tuple[str, ...], stance: np.ndarray) -> np.
     left = (stance == 1)[..., None]
     out = []
     for p in parts:
-        if p in ("root_orient", "com", "com_vel", "d_stance"):
+        if p in ("root_orient", "com", "com_vel", "d_stance", "root_angvel"):
             out.append(getattr(s, p))
         elif p == "swing_foot":
             out.append(np.where(left, s.feet[..., 0, :], s.feet[..., 1, :]))
