@@ -277,3 +277,30 @@ def test_guided_regression_recovers_a_linear_law(run_setup):
     np.testing.assert_allclose(p.M[0], M, atol=1e-6)
     np.testing.assert_allclose(p.a_hat[0], a, atol=1e-6)
     assert g.r2 == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("skill,n", [("vault", 3), ("drop-roll", 4)])
+def test_phases_are_detected_in_order_on_the_reference(skill, n):
+    """Phase switches come from the rollout's events and visit every phase once, in order."""
+    from pathlib import Path
+
+    from terrain_runner.feedback.train import load_setup, make_loop
+
+    _, _, model, ref, setup = load_setup(Path(REPO / "skills" / skill))
+    loop = make_loop(skill, model, ref, setup, nthread=1)
+    assert setup.structure.n_phases == loop.phases.n == n
+    seen = []
+    observe = loop.phases.observe
+
+    def spy(ids, res):
+        observe(ids, res)
+        seen.append(int(loop.phases.ph[0]))
+
+    loop.phases.observe = spy
+    loop.simulate(ref.start_state[None], ref.K)
+    assert seen == sorted(seen) and set(seen) == set(range(n))
+    # a policy with a different matrix per phase runs (shapes follow the sets)
+    rng = np.random.default_rng(0)
+    M = [rng.normal(0, 0.01, (1, setup.structure.m, setup.structure.n(k))) for k in range(n)]
+    ep = loop.simulate(ref.start_state[None], ref.K, M=M)
+    assert ep.action_size[0] > 0

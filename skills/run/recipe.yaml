@@ -31,7 +31,8 @@ samcon:
 # CMA-ES with noisy starts in every generation, a curriculum on the noise
 # (0.4 of the test's at the 2-cycle stage halved the median cost after 60
 # generations against full noise from the start), full matrix first, then
-# factored.
+# factored. Turning costs 10 per rad per cycle: at Eq. 8's default of 2 the
+# first policies survived by turning 46 deg a cycle.
 feedback:
   control_steps: 50
   learn:
@@ -43,4 +44,5 @@ feedback:
     trials: 8
     sigma0: 0.2
     resample_every: 3
+    weights: {turn: 10.0, speed: 2.0}
     seed: 0

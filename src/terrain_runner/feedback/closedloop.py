@@ -186,12 +186,16 @@ class ClosedLoop:
         allowed: tuple[str, ...] = skeleton.FOOT_BODIES,
         nthread: int | None = None,
         control_steps: int | None = None,
+        phases=None,
     ):
         control_steps = ref.F if control_steps is None else int(control_steps)
         self.model = model
         self.ref = ref
         self.structure = structure
         self.fall_height = fall_height
+        from terrain_runner.feedback.phases import ClockPhases
+
+        self.phases = phases if phases is not None else ClockPhases(ref.phase)
         self.rollout = BatchRollout(model, nthread=nthread)
         self.sense = StateSensor(model)
         cs = contact_sensor_slice(model)
@@ -282,6 +286,7 @@ class ClosedLoop:
         frame = np.broadcast_to(np.asarray(frame_heading, float), (b,))
         c = self.control_steps
         per_frag = ref.F // c
+        self.phases.start(b)
         n_ref = len(self._s_ref[0]) - 1  # control points per pass of the reference
         j0 = start_fragment * per_frag
         states_rec = (
@@ -313,30 +318,43 @@ class ClosedLoop:
                 boundary[ids, g] = qpos[:, 0:3]
                 heading[ids, g] = sens.heading
                 head[ids, g] = sens.head
-            ph = int(ref.phase[k])
-            parts = s.sensors[ph]
-            ds = sensor_vector(sens, parts, stance) - self._s_ref[ph][jr]
-            xs = ds / scale_vector(parts)
-            dev_sum[ids] += np.linalg.norm(xs, axis=1)
-            dev_n[ids] += 1
-            if o == 0:
-                if s.mirror:
-                    xs = np.where((stance == 1)[:, None], xs * mirror_sign(parts), xs)
-                bdev[ids, g, : xs.shape[1]] = xs
+            phv = self.phases.phase(ids, k)
+            u = np.broadcast_to(ref.ctrl[k, o * c : (o + 1) * c], (len(ids), c, m.nu)).copy()
+            for ph in np.unique(phv):
+                rows = np.flatnonzero(phv == ph)
+                rid = ids[rows]
+                parts = s.sensors[ph]
+                st_rows = stance[rows]
+                ds = sensor_vector(_take(sens, rows), parts, st_rows) - self._s_ref[ph][jr]
+                xs = ds / scale_vector(parts)
+                dev_sum[rid] += np.linalg.norm(xs, axis=1)
+                dev_n[rid] += 1
+                if o == 0:
+                    xm = xs
+                    if s.mirror:
+                        xm = np.where((st_rows == 1)[:, None], xs * mirror_sign(parts), xs)
+                    bdev[rid, g, : xm.shape[1]] = xm
+                if j == G * per_frag:
+                    continue
+                if first_action is not None and g == 0:
+                    da = delta_ctrl_batch(
+                        s,
+                        np.zeros((1, s.m, s.n(ph))),
+                        first_action[rid],
+                        ds,
+                        ph,
+                        st_rows == 1,
+                        m.nu,
+                    )
+                    u[rows] += da[:, None, :]
+                elif M is not None:
+                    Mk = M[ph] if len(M[ph]) == 1 else M[ph][rid]
+                    da = delta_ctrl_batch(s, Mk, a_hat[rid, ph], ds, ph, st_rows == 1, m.nu)
+                    u[rows] += da[:, None, :]
+                    act_sum[rid] += np.abs(da[:, s.action_index]).mean(axis=1)
+                    act_n[rid] += 1
             if j == G * per_frag:
                 break
-            u = np.broadcast_to(ref.ctrl[k, o * c : (o + 1) * c], (len(ids), c, m.nu)).copy()
-            if first_action is not None and g == 0:
-                da = delta_ctrl_batch(
-                    s, np.zeros((1, s.m, s.n(ph))), first_action[ids], ds, ph, stance == 1, m.nu
-                )
-                u += da[:, None, :]
-            elif M is not None:
-                Mk = M[ph] if len(M[ph]) == 1 else M[ph][ids]
-                da = delta_ctrl_batch(s, Mk, a_hat[ids, ph], ds, ph, stance == 1, m.nu)
-                u += da[:, None, :]
-                act_sum[ids] += np.abs(da[:, s.action_index]).mean(axis=1)
-                act_n[ids] += 1
             xfrc = None
             t0 = j * c
             if push is not None:
@@ -348,6 +366,7 @@ class ClosedLoop:
                     xfrc = np.zeros((len(ids), c, m.nbody, 6))
                     xfrc[:, :, self._pelvis, 0:2] = on[..., None] * push.force[ids, None, :]
             res = self.rollout.rollout(state[ids], u, xfrc=xfrc)
+            self.phases.observe(ids, res)
             self.steps_simulated += len(ids) * c
             con = res.sensordata[:, :, self._contact_cols] > 0  # (n, c, nbody), one step behind
             if steps_rec is not None:
@@ -390,6 +409,15 @@ class ClosedLoop:
         )
 
 
+def _take(sens, rows: np.ndarray):
+    """The rows of a :class:`~terrain_runner.sim.features.Sensors` batch."""
+    import dataclasses
+
+    return dataclasses.replace(
+        sens, **{f.name: getattr(sens, f.name)[rows] for f in dataclasses.fields(sens)}
+    )
+
+
 def perturb_states(
     model: mujoco.MjModel,
     state: np.ndarray,
@@ -398,12 +426,16 @@ def perturb_states(
     *,
     joint_sigma: float = 0.05,
     root_vel_sigma: float = 0.2,
+    keep_lowest_point: bool = True,
 ) -> np.ndarray:
     """``n`` copies of ``state`` with start-state noise (the issue's σ: 0.05 rad, 0.2 m/s).
 
     Every joint rotation gets a random rotation of ``joint_sigma`` rad per axis
     (hinges: an added angle); the root linear velocity gets ``root_vel_sigma``
-    m/s per axis.
+    m/s per axis. With ``keep_lowest_point`` the root is then moved up or down
+    so that the lowest sole point keeps its height: a stance foot neither sinks
+    into the ground (a 0.05 rad hip error moves it by about 4 cm, which the
+    contact solver would answer with a kick) nor floats above it.
     """
     out = np.repeat(np.asarray(state, float)[None], n, axis=0)
     qpos = out[:, 1 : 1 + model.nq]
@@ -416,4 +448,16 @@ def perturb_states(
         else:
             qpos[:, a] += rng.normal(0, joint_sigma, n)
     qvel[:, 0:3] += rng.normal(0, root_vel_sigma, (n, 3))
+    if keep_lowest_point:
+        ids = [model.site(name).id for name in ("right_toe", "right_heel", "left_toe", "left_heel")]
+        d = mujoco.MjData(model)
+
+        def lowest(q):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(model, d)
+            return d.site_xpos[ids, 2].min()
+
+        z0 = lowest(np.asarray(state, float)[1 : 1 + model.nq])
+        for i in range(n):
+            qpos[i, 2] += z0 - lowest(qpos[i])
     return out

@@ -42,8 +42,38 @@ def half_force(forces, rates) -> float | None:
     return None
 
 
+def clearing_metrics(folder, *, trials: int = 200, seed: int = 0, progress=None) -> dict:
+    """Start-noise success of a clearing skill, open loop and closed loop (task check + posture)."""
+    from terrain_runner.feedback.clearing import ClearingTask
+    from terrain_runner.feedback.train import make_loop
+
+    skill, _track, model, ref, setup = load_setup(folder)
+    policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
+    loop = make_loop(skill, model, ref, setup)
+    task = ClearingTask(skill, loop)
+    rng = np.random.default_rng(seed)
+    noisy = perturb_states(model, ref.start_state, trials, rng)
+    out: dict = {"skill": skill, "stage": "feedback", "trials": trials, "seed": seed}
+    t0 = time.process_time()
+    for mode in ("open_loop", "closed_loop"):
+        M = None if mode == "open_loop" else [Mk[None] for Mk in policy.M]
+        a_hat = None if mode == "open_loop" else policy.a_hat[None]
+        ep = loop.simulate(noisy, ref.K, M=M, a_hat=a_hat, record_steps=True)
+        ok, details = task.check(ep)
+        out[mode] = {
+            "start_noise_success": float(ok.mean()),
+            "criteria": {k: float(np.mean(v)) for k, v in details.items()},
+        }
+        if progress:
+            progress(f"{mode}: start noise {ok.mean():.1%}")
+    out["core_seconds_eval"] = time.process_time() - t0
+    return out
+
+
 def feedback_metrics(folder, *, trials: int = 200, seed: int = 0, progress=None) -> dict:
     skill, _track, model, ref, setup = load_setup(folder)
+    if skill != "run":
+        return clearing_metrics(folder, trials=trials, seed=seed, progress=progress)
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = ClosedLoop(model, ref, setup.structure, control_steps=setup.control_steps)
     G = RUN_CYCLES * ref.K

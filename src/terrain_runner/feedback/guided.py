@@ -94,6 +94,7 @@ class GuidedLearner:
         self.X: list[np.ndarray] = []
         self.Y: list[np.ndarray] = []
         self.K_labels: list[np.ndarray] = []
+        self.S_labels: list[np.ndarray] = []
         self.round = 0
         self.history: list[dict] = []
         self.core_seconds = 0.0
@@ -168,6 +169,7 @@ class GuidedLearner:
                 Y.append(self._linear_labels(acts, Z, base))
             X.append(x)
             self.K_labels.append(np.full(len(x), k))
+            self.S_labels.append(S0)
         self.X.append(np.concatenate(X))
         self.Y.append(np.concatenate(Y))
         # 3. regress on everything so far

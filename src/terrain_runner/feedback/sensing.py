@@ -9,6 +9,8 @@ Each skill's s is a concatenation of named 3-vectors (``SENSOR_PARTS``):
 - ``swing_foot``: the swing ankle relative to the root (jump, §3);
 - ``stance_hand``/``feet``: the supporting hand, or both feet, relative to the
   CoM (vault phase 1 and drop-roll phases 2-3);
+- ``hands``: both hands relative to the CoM (right, left; for a vault whose
+  supporting hand is not tied to the stance side);
 - ``root_angvel``: the root's angular velocity (an option beyond the paper's sets).
 
 A deviation δs = s − s̃ is divided by each part's typical size
@@ -34,6 +36,7 @@ SENSOR_PARTS = {
     "swing_foot": 3,
     "stance_hand": 3,
     "feet": 6,
+    "hands": 6,
     "root_angvel": 3,
     "swing_foot_vel": 3,
 }
@@ -46,6 +49,7 @@ SENSOR_SCALE = {
     "swing_foot": 0.05,
     "stance_hand": 0.05,
     "feet": 0.05,
+    "hands": 0.05,
     "root_angvel": 0.5,
     "swing_foot_vel": 0.5,
 }
@@ -89,6 +93,8 @@ def sensor_vector(s: Sensors, parts: tuple[str, ...], stance: np.ndarray) -> np.
         elif p == "stance_hand":
             hand = np.where(left, s.hands[..., 1, :], s.hands[..., 0, :])
             out.append(hand - s.com)
+        elif p == "hands":
+            out.append(np.concatenate([s.hands[..., 0, :] - s.com, s.hands[..., 1, :] - s.com], -1))
         elif p == "feet":
             st = np.where(left, s.feet[..., 1, :], s.feet[..., 0, :])
             sw = np.where(left, s.feet[..., 0, :], s.feet[..., 1, :])

@@ -34,15 +34,25 @@ DEFAULT_STRUCTURES = {
         rank=3,
     ),
 }
-# The clearing skills' multi-phase sets (§3) come with phase detection; until
-# then they share the jump's single phase.
+#: Vault (§3): three phases (reach; over the box; landing), the jump's sets
+#: plus the hands in phase 1, and the knees and the supporting (left) shoulder
+#: as actions. The vault is one-sided, so it is not mirrored.
 DEFAULT_STRUCTURES["vault"] = FeedbackStructure(
-    actions=("swing_hip", "stance_hip", "chest", "stance_knee", "stance_shoulder"),
-    sensors=(RUN_SENSORS + ("swing_foot",),),
+    actions=("left_hip", "right_hip", "chest", "left_knee", "right_knee", "left_shoulder"),
+    sensors=(
+        RUN_SENSORS + ("swing_foot", "hands"),
+        RUN_SENSORS + ("swing_foot",),
+        RUN_SENSORS + ("swing_foot",),
+    ),
     rank=3,
+    mirror=False,
 )
+#: Drop-roll (§3): four phases (lift-off; drop; roll; stand up), the run's
+#: sets with both feet relative to the CoM in phases 2 and 3.
 DEFAULT_STRUCTURES["drop-roll"] = FeedbackStructure(
-    actions=("swing_hip", "stance_hip", "chest"), sensors=(RUN_SENSORS + ("swing_foot",),), rank=3
+    actions=("swing_hip", "stance_hip", "chest"),
+    sensors=(RUN_SENSORS, RUN_SENSORS + ("feet",), RUN_SENSORS + ("feet",), RUN_SENSORS),
+    rank=3,
 )
 
 

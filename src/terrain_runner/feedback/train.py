@@ -88,10 +88,11 @@ def load_setup(folder: Path):
 def make_loop(skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *, nthread=None):
     """The closed-loop simulator with the skill's fall rule."""
     from terrain_runner.feedback.clearing import ALLOWED, FALL_HEIGHT
+    from terrain_runner.feedback.phases import detector_for
 
-    kw = {}
+    kw = {"phases": detector_for(skill, model, ref.phase)}
     if skill in ALLOWED:
-        kw = {"allowed": ALLOWED[skill], "fall_height": FALL_HEIGHT[skill]}
+        kw.update(allowed=ALLOWED[skill], fall_height=FALL_HEIGHT[skill])
     return ClosedLoop(
         model, ref, setup.structure, control_steps=setup.control_steps, nthread=nthread, **kw
     )

@@ -232,6 +232,10 @@ def run_feedback(args: argparse.Namespace) -> int:
     artifact.write_stage(folder, "feedback", {**entry, "metrics": metrics})
     for mode in ("open_loop", "closed_loop"):
         r = metrics[mode]
+        if "push_success" not in r:
+            crit = ", ".join(f"{k} {v:.0%}" for k, v in r["criteria"].items())
+            print(f"{mode:12s} start noise {r['start_noise_success']:.1%} ({crit})")
+            continue
         pushes = ", ".join(f"{f} N {v:.0%}" for f, v in r["push_success"].items())
         half = r["push_50pct_force_n"]
         print(
