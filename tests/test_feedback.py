@@ -302,5 +302,6 @@ def test_phases_are_detected_in_order_on_the_reference(skill, n):
     # a policy with a different matrix per phase runs (shapes follow the sets)
     rng = np.random.default_rng(0)
     M = [rng.normal(0, 0.01, (1, setup.structure.m, setup.structure.n(k))) for k in range(n)]
-    ep = loop.simulate(ref.start_state[None], ref.K, M=M)
-    assert ep.action_size[0] > 0
+    start = perturb_states(model, ref.start_state, 1, rng, joint_sigma=0.01, root_vel_sigma=0.05)
+    ep = loop.simulate(start, ref.K, M=M)
+    assert ep.action_size[0] > 0  # off the reference, every phase's matrix acts
