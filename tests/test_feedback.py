@@ -305,3 +305,19 @@ def test_phases_are_detected_in_order_on_the_reference(skill, n):
     start = perturb_states(model, ref.start_state, 1, rng, joint_sigma=0.01, root_vel_sigma=0.05)
     ep = loop.simulate(start, ref.K, M=M)
     assert ep.action_size[0] > 0  # off the reference, every phase's matrix acts
+
+
+def test_play_feedback_reports_closed_and_open_loop(tmp_path):
+    """`play SKILL --feedback` simulates the policy beside the open loop from one start."""
+    from terrain_runner.cli import main
+
+    folder = tmp_path / "run"
+    shutil.copytree(RUN_DIR, folder, ignore=shutil.ignore_patterns("feedback*"))
+    FeedbackPolicy.zero(RUN).save(folder / "feedback.npz")
+    out = tmp_path / "play.json"
+    assert main(["play", str(folder), "--feedback", "--cycles", "1", "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    # a zero policy is the open loop: both survive the one cycle from the exact start
+    assert r["closed_loop_fell_at_s"] is None and r["open_loop_fell_at_s"] is None
+    assert r["simulated_s"] == pytest.approx(0.8)
+    assert main(["play", str(REPO / "skills" / "run"), "--feedback", "--cycles", "0"]) == 2

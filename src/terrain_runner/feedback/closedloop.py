@@ -297,6 +297,7 @@ class ClosedLoop:
             S = G * ref.F
             steps_rec = {
                 "root": np.full((b, S, 3), np.nan),
+                "qpos": np.full((b, S, m.nq), np.nan),
                 "contacts": np.zeros((b, S, len(self._bad)), bool),
                 "sites": np.full((b, S, len(self.rollout._site_ids), 3), np.nan),
                 "sensordata": np.full((b, S, m.nsensordata), np.nan),
@@ -372,6 +373,7 @@ class ClosedLoop:
             if steps_rec is not None:
                 sl = slice(t0, t0 + c)
                 steps_rec["root"][ids, sl] = res.qpos[:, :, 0:3]
+                steps_rec["qpos"][ids, sl] = res.qpos
                 steps_rec["contacts"][ids, sl] = con
                 steps_rec["sites"][ids, sl] = res.sites
                 steps_rec["sensordata"][ids, sl] = res.sensordata

@@ -474,6 +474,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="skill folder: re-simulate the stored controls in a fresh model instead of "
         "showing the stored simulation, and say whether they match (exit 1 if not)",
     )
+    p.add_argument(
+        "--feedback",
+        action="store_true",
+        help="skill folder: simulate its learned feedback policy (closed loop) beside the "
+        "open-loop reference from the same start (the ghost)",
+    )
+    p.add_argument(
+        "--cycles", type=int, default=5, help="with --feedback: run cycles to simulate (default 5)"
+    )
+    p.add_argument(
+        "--noise-seed",
+        type=int,
+        help="with --feedback: start from the reference start with the harness's start-state "
+        "noise drawn with this seed (default: the exact reference start)",
+    )
     p.add_argument("--take", help="which clip of a multi-clip file (LAAS .npz), e.g. sv01")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -507,6 +522,10 @@ def _check_outputs(args: argparse.Namespace) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if is_skill_folder(args.clip) and args.feedback:
+        return run_feedback(args)
+    if args.feedback:
+        raise InputError(args.clip, "--feedback needs a skill folder (skills/SKILL)")
     if is_skill_folder(args.clip):
         return run_skill(args)
     if args.replay:
@@ -650,6 +669,83 @@ def run_skill(args: argparse.Namespace) -> int:
             json.dump(report, f, indent=2)
         print(f"wrote {args.json}", file=sys.stderr)
     return 1 if pb.replay_matches is False else 0
+
+
+def _held(q: np.ndarray) -> np.ndarray:
+    """Per-step qpos with NaN rows (after a fall) replaced by the last finite one."""
+    q = np.array(q)
+    ok = ~np.isnan(q).any(axis=1)
+    last = np.maximum.accumulate(np.where(ok, np.arange(len(q)), 0))
+    return q[last]
+
+
+def run_feedback(args: argparse.Namespace) -> int:
+    """Simulate a skill's feedback policy (closed loop) and its open loop from one start."""
+    from terrain_runner.feedback.closedloop import perturb_states
+    from terrain_runner.feedback.policy import FeedbackPolicy
+    from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop
+
+    folder = Path(args.clip)
+    if not (folder / POLICY_FILE).is_file():
+        raise InputError(
+            folder / POLICY_FILE, "no policy: run `terrain-runner feedback SKILL` first"
+        )
+    if args.cycles < 1:
+        raise InputError("--cycles", "must be at least 1")
+    strip_path = _check_outputs(args)
+    cfg = HumanoidConfig()
+    skill, track, model, ref, setup = load_setup(folder)
+    policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
+    loop = make_loop(skill, model, ref, setup, nthread=1)
+    start = ref.start_state[None]
+    if args.noise_seed is not None:
+        start = perturb_states(model, ref.start_state, 1, np.random.default_rng(args.noise_seed))
+    G = ref.K * (args.cycles if ref.cyclic else 1)
+    start2 = np.repeat(start, 2, axis=0)
+    M = [np.stack([np.zeros_like(Mk), Mk]) for Mk in policy.M]
+    a_hat = np.stack([np.zeros_like(policy.a_hat), policy.a_hat])
+    ep = loop.simulate(start2, G, M=M, a_hat=a_hat, record_steps=True)
+    q = ep.steps["qpos"]
+    q = np.concatenate([np.repeat(start2[:, None, 1 : 1 + model.nq], 1, axis=1), q], axis=1)
+    dt = ref.dt
+    closed, opened = _held(q[1]), _held(q[0])
+    fell = [None if f < 0 else f * dt for f in ep.fall_step]
+    duration = (
+        (len(closed) - 1) * dt
+        if args.seconds is None
+        else min(args.seconds, (len(closed) - 1) * dt)
+    )
+    times = frame_times(duration, args.fps)
+    idx = np.clip(np.round(times / dt).astype(int), 0, len(closed) - 1)
+
+    def say(f):
+        return "did not fall" if f is None else f"fell at {f:.2f} s"
+
+    print(
+        f"{skill}: closed loop {say(fell[1])}, open loop {say(fell[0])} "
+        f"({G * ref.fragment_duration:.1f} s simulated"
+        + (f", noisy start seed {args.noise_seed}" if args.noise_seed is not None else "")
+        + ")",
+        file=sys.stderr,
+    )
+    scene = build_scene_spec(track["config"]["course"], cfg=cfg)
+    if args.video:
+        _write_video(args, scene.spec, cfg, closed[idx], opened[idx], times, strip_path)
+    if args.json:
+        report = {
+            "skill": skill,
+            "folder": str(folder),
+            "simulated_s": G * ref.fragment_duration,
+            "noise_seed": args.noise_seed,
+            "closed_loop_fell_at_s": fell[1],
+            "open_loop_fell_at_s": fell[0],
+            "video": args.video,
+            "strip": strip_path if args.video else None,
+        }
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2)
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0
 
 
 def _write_video(args, scene, cfg, qpos, ghost, times, strip_path) -> None:
