@@ -321,3 +321,33 @@ def test_play_feedback_reports_closed_and_open_loop(tmp_path):
     assert r["closed_loop_fell_at_s"] is None and r["open_loop_fell_at_s"] is None
     assert r["simulated_s"] == pytest.approx(0.8)
     assert main(["play", str(REPO / "skills" / "run"), "--feedback", "--cycles", "0"]) == 2
+
+
+def test_vault_grip_holds_the_hand_from_first_contact_until_the_com_passes():
+    from pathlib import Path
+
+    from terrain_runner.feedback.phases import VaultPhases
+    from terrain_runner.feedback.train import load_setup, make_loop
+
+    _, _, model, ref, setup = load_setup(Path(REPO / "skills" / "vault"))
+    loop = make_loop("vault", model, ref, setup, nthread=1)
+    loop.phases = VaultPhases(model, grip=True)
+    held = []
+    constraints = loop.phases.constraints
+
+    def spy(ids):
+        active, data = constraints(ids)
+        held.append(None if active is None else (active[0].copy(), data[0].copy()))
+        return active, data
+
+    loop.phases.constraints = spy
+    ep = loop.simulate(ref.start_state[None], ref.K, record_steps=True)
+    on = [h is not None and h[0].any() for h in held]
+    assert any(on), "the hand touched the box, so the grip switched on"
+    first, last = on.index(True), len(on) - 1 - on[::-1].index(True)
+    assert all(on[first : last + 1]) and not any(on[last + 1 :])  # one hold, then released
+    anchor = held[first][1][:, 3:6][held[first][0]][0]
+    assert abs(anchor[2] - 0.7) < 0.1  # held on the 0.7 m box top
+    hand = skeleton.BODY_NAMES.index("left_hand") if loop.phases.hand[0] == 1 else None
+    assert hand is not None
+    del ep

@@ -1,5 +1,6 @@
 """The batched path against a plain Python mj_step loop, bit for bit."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -98,3 +99,47 @@ def test_pushes_match_python_loop_and_move_the_root(model, inputs):
     # 300 N x 0.1 s on 70 kg is about 0.43 m/s of sideways velocity
     dv = fast.qvel[:, 70, 1] - free.qvel[:, 70, 1]
     assert np.all(dv > 0.2), dv
+
+
+def test_hand_box_joint_holds_the_hand_and_matches_the_loop():
+    """The vault's grip (a connect constraint switched per trial) pins the hand where it is."""
+    from conftest import REPO
+
+    from terrain_runner.tracking import artifact
+    from terrain_runner.tracking.track import scene_model
+
+    m = scene_model("track-vault")
+    arrays = artifact.load_tracking(REPO / "skills" / "vault")
+    F = 50
+    k = 6  # mid-vault: the left hand is near the box top
+    state = arrays["frame_states"][k]
+    ctrl = arrays["ctrl"][k * F : (k + 2) * F]
+    d = mujoco.MjData(m)
+    mujoco.mj_setState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    mujoco.mj_forward(m, d)
+    hand = m.body("left_hand").id
+    grip = m.equality("grip_left_hand").id
+    data = np.array(m.eq_data)
+    data[grip, 3:6] = d.xpos[hand]
+    on = np.zeros(m.neq, bool)
+    on[grip] = True
+    fast = BatchRollout(m, nthread=2).rollout(
+        state[None], ctrl[None], eq_active=on[None], eq_data=data[None]
+    )
+    slow = rollout_loop(m, state[None], ctrl[None], eq_active=on[None], eq_data=data[None])
+    np.testing.assert_array_equal(fast.qpos, slow.qpos)
+    np.testing.assert_array_equal(
+        m.eq_data[grip, 3:6], scene_model("track-vault").eq_data[grip, 3:6]
+    )
+    free = BatchRollout(m, nthread=2).rollout(state[None], ctrl[None])
+
+    # the hand stays within a few mm of its anchor with the grip, and moves without it
+    def hand_path(res):
+        q = res.qpos[0, -1]
+        dd = mujoco.MjData(m)
+        dd.qpos[:] = q
+        mujoco.mj_kinematics(m, dd)
+        return np.linalg.norm(dd.xpos[hand] - data[grip, 3:6])
+
+    assert hand_path(fast) < 0.01
+    assert hand_path(free) > 0.05

@@ -366,7 +366,10 @@ class ClosedLoop:
                 if on.any():
                     xfrc = np.zeros((len(ids), c, m.nbody, 6))
                     xfrc[:, :, self._pelvis, 0:2] = on[..., None] * push.force[ids, None, :]
-            res = self.rollout.rollout(state[ids], u, xfrc=xfrc)
+            eq_active, eq_data = self.phases.constraints(ids)
+            res = self.rollout.rollout(
+                state[ids], u, xfrc=xfrc, eq_active=eq_active, eq_data=eq_data
+            )
             self.phases.observe(ids, res)
             self.steps_simulated += len(ids) * c
             con = res.sensordata[:, :, self._contact_cols] > 0  # (n, c, nbody), one step behind

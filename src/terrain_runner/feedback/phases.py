@@ -42,12 +42,17 @@ class ClockPhases:
     def observe(self, ids: np.ndarray, res) -> None:
         pass
 
+    def constraints(self, ids: np.ndarray):
+        """Equality constraints to switch on per rollout: ``(eq_active, eq_data)`` or Nones."""
+        return None, None
 
-class _EventPhases:
+
+class _EventPhases(ClockPhases):
     n = 1
 
     def __init__(self, model: mujoco.MjModel):
         self.model = model
+        self.n = type(self).n
         cs = contact_sensor_slice(model)
         self._contact = {b: cs.start + i for i, b in enumerate(skeleton.BODY_NAMES)}
         self._com = model.sensor("com").adr[0]
@@ -77,23 +82,43 @@ class _EventPhases:
 
 
 class VaultPhases(_EventPhases):
-    """Vault: reach (hand to box), over the box, landing and run-out."""
+    """Vault: reach (hand to box), over the box, landing and run-out.
+
+    With ``grip`` the hand–box contact is a ball-and-socket joint (§4.2): the
+    scene's ``grip_<hand>`` connect constraint holds the hand where it first
+    touched the box, from the next control point until the CoM passes it.
+    """
 
     n = 3
+
+    def __init__(self, model: mujoco.MjModel, *, grip: bool = True):
+        super().__init__(model)
+        names = [model.equality(i).name for i in range(model.neq)]
+        self._grip = (
+            {h: names.index(f"grip_{h}") for h in skeleton.HAND_BODIES if f"grip_{h}" in names}
+            if grip
+            else {}
+        )
 
     def start(self, b: int) -> None:
         super().start(b)
         self.anchor_x = np.full(b, np.nan)
+        self.anchor = np.full((b, 3), np.nan)
+        self.hand = np.full(b, -1)
 
     def observe(self, ids: np.ndarray, res) -> None:
         com_x = res.sensordata[:, -1, self._com]
-        for hand, site in (("right_hand", "right_wrist"), ("left_hand", "left_wrist")):
+        for h, (hand, site) in enumerate(
+            (("right_hand", "right_wrist"), ("left_hand", "left_wrist"))
+        ):
             t = self._touching(res, hand)
-            new = np.isnan(self.anchor_x[ids]) & t.any(1)
+            new = np.isnan(self.anchor_x[ids]) & t.any(1) & (self.ph[ids] == 0)
             if new.any():
                 first = t.argmax(1)
-                x = res.sites[np.arange(len(ids)), first, self._site[site], 0]
-                self.anchor_x[ids[new]] = x[new]
+                p = res.sites[np.arange(len(ids)), first, self._site[site]]
+                self.anchor_x[ids[new]] = p[new, 0]
+                self.anchor[ids[new]] = p[new]
+                self.hand[ids[new]] = h
         ph = self.ph[ids]
         passed = (ph == 0) & ~np.isnan(self.anchor_x[ids]) & (com_x > self.anchor_x[ids])
         ph = np.where(passed, 1, ph)
@@ -102,6 +127,26 @@ class VaultPhases(_EventPhases):
             landed |= (self._contact_of(res, foot) & ~self._touching(res, foot)).any(1)
         ph = np.where((ph == 1) & landed, 2, ph)
         self.ph[ids] = ph
+
+    def constraints(self, ids: np.ndarray):
+        if not self._grip:
+            return None, None
+        m = self.model
+        active = np.zeros((len(ids), m.neq), bool)
+        data = np.broadcast_to(m.eq_data, (len(ids),) + m.eq_data.shape).copy()
+        hold = (self.ph[ids] == 0) & (self.hand[ids] >= 0)
+        for h, hand in enumerate(skeleton.HAND_BODIES):
+            if hand not in self._grip:
+                continue
+            e = self._grip[hand]
+            rows = hold & (self.hand[ids] == h)
+            active[rows, e] = True
+            # the wrist site is the hand body's origin: hold that point where it touched
+            data[rows, e, 0:3] = 0.0
+            data[rows, e, 3:6] = self.anchor[ids[rows]]
+        if not active.any():
+            return None, None
+        return active, data
 
 
 class DropRollPhases(_EventPhases):
@@ -137,9 +182,9 @@ class DropRollPhases(_EventPhases):
         self.ph[ids] = ph
 
 
-def detector_for(skill: str, model: mujoco.MjModel, ref_phase: np.ndarray):
+def detector_for(skill: str, model: mujoco.MjModel, ref_phase: np.ndarray, *, grip: bool = False):
     if skill == "vault":
-        return VaultPhases(model)
+        return VaultPhases(model, grip=grip)
     if skill == "drop-roll":
         return DropRollPhases(model)
     return ClockPhases(ref_phase)

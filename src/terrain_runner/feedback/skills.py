@@ -63,12 +63,14 @@ class FeedbackSetup:
     structure: FeedbackStructure
     learn: LearnConfig
     control_steps: int | None = None  # None: once per fragment
+    grip: bool = False  # vault: the hand-box ball joint (the recipe's feedback.grip)
 
     def to_dict(self) -> dict:
         return {
             "structure": self.structure.to_dict(),
             "learn": self.learn.to_dict(),
             "control_steps": self.control_steps,
+            "grip": self.grip,
         }
 
 
@@ -84,6 +86,7 @@ def setup_for(
     base = DEFAULT_STRUCTURES[skill]
     o = dict(overrides or {})
     unknown = set(o) - {
+        "grip",
         "actions",
         "sensors",
         "rank",
@@ -104,7 +107,10 @@ def setup_for(
     except (TypeError, ValueError) as e:
         raise InputError(recipe_path, f"feedback: {e}") from None
     cs = o.get("control_steps")
-    return FeedbackSetup(structure, learn, None if cs is None else int(cs))
+    grip = bool(o.get("grip", False))
+    if grip and skill != "vault":
+        raise InputError(recipe_path, "feedback: grip (the hand-box joint) is for the vault only")
+    return FeedbackSetup(structure, learn, None if cs is None else int(cs), grip)
 
 
 def with_learn(setup: FeedbackSetup, **changes) -> FeedbackSetup:

@@ -90,7 +90,7 @@ def make_loop(skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *
     from terrain_runner.feedback.clearing import ALLOWED, FALL_HEIGHT
     from terrain_runner.feedback.phases import detector_for
 
-    kw = {"phases": detector_for(skill, model, ref.phase)}
+    kw = {"phases": detector_for(skill, model, ref.phase, grip=setup.grip)}
     if skill in ALLOWED:
         kw.update(allowed=ALLOWED[skill], fall_height=FALL_HEIGHT[skill])
     return ClosedLoop(

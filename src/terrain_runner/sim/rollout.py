@@ -25,7 +25,8 @@ from terrain_runner.sim.features import SENSOR_SITES, site_ids
 from terrain_runner.sim.simulation import STATE_SPEC, is_blown_up, split_state, state_size
 
 _CTRL = mujoco.mjtState.mjSTATE_CTRL.value
-_CTRL_XFRC = _CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
+_XFRC = mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
+_EQ = mujoco.mjtState.mjSTATE_EQ_ACTIVE.value
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,13 @@ class BatchRollout:
         return self._batch
 
     def rollout(
-        self, initial_state: np.ndarray, ctrl: np.ndarray, *, xfrc: np.ndarray | None = None
+        self,
+        initial_state: np.ndarray,
+        ctrl: np.ndarray,
+        *,
+        xfrc: np.ndarray | None = None,
+        eq_active: np.ndarray | None = None,
+        eq_data: np.ndarray | None = None,
     ) -> RolloutResult:
         """Roll out PD-target sequences from full-physics states.
 
@@ -101,6 +108,10 @@ class BatchRollout:
           xfrc: optional ``(nbatch or 1, nstep, nbody, 6)`` external wrenches
             (force, torque; world frame, at each body's CoM) per step: the pushes
             of a robustness test. Never used to help a controller.
+          eq_active: optional ``(nbatch or 1, neq)`` which equality constraints
+            are on during the call (default: all off), and ``eq_data`` their
+            ``(nbatch or 1, neq, 12)`` parameters (default: the model's): the
+            vault's hand-box joint, switched per trial.
 
         Returns:
           A :class:`RolloutResult`. The solver warm-start is zeroed at the
@@ -137,6 +148,7 @@ class BatchRollout:
         }
         mj_failed = np.zeros(n, bool)
         spec = _CTRL
+        parts = [u]
         if xfrc is not None:
             f = np.asarray(xfrc, float)
             if f.ndim == 3:
@@ -144,8 +156,17 @@ class BatchRollout:
             if f.shape[-2:] != (m.nbody, 6) or f.shape[1] != nstep:
                 raise ValueError(f"xfrc must be (nbatch, {nstep}, {m.nbody}, 6), got {f.shape}")
             f = np.broadcast_to(f, (n, nstep, m.nbody, 6)).reshape(n, nstep, m.nbody * 6)
-            u = np.ascontiguousarray(np.concatenate([u, f], axis=-1))
-            spec = _CTRL_XFRC
+            parts.append(f)
+            spec |= _XFRC
+        if eq_active is not None and m.neq:
+            e = np.broadcast_to(np.asarray(eq_active, float).reshape(-1, m.neq), (n, m.neq))
+            parts.append(np.broadcast_to(e[:, None, :], (n, nstep, m.neq)))
+            spec |= _EQ
+        if len(parts) > 1:
+            u = np.ascontiguousarray(np.concatenate(parts, axis=-1))
+        if m.neq:
+            data = batch.expand("eq_data")
+            data[:] = m.eq_data if eq_data is None else np.broadcast_to(eq_data, data.shape)
         try:
             batch.rollout(nstep, control=u, control_spec=spec, record=tuple(out), out=out)
         except mujoco.batch.SimulationError as e:
@@ -189,6 +210,8 @@ def rollout_loop(
     ctrl: np.ndarray,
     *,
     xfrc: np.ndarray | None = None,
+    eq_active: np.ndarray | None = None,
+    eq_data: np.ndarray | None = None,
 ) -> RolloutResult:
     """The same rollout as :class:`BatchRollout`, as a plain Python ``mj_step`` loop.
 
@@ -213,9 +236,19 @@ def rollout_loop(
     failed = np.zeros(n, bool)
     fail_step = np.full(n, -1)
     d = mujoco.MjData(model)
+    saved_eq = np.array(model.eq_data)
     for i in range(n):
         mujoco.mj_resetData(model, d)
         set_state(model, d, s0[i])
+        if model.neq:
+            d.eq_active[:] = 0
+            if eq_active is not None:
+                d.eq_active[:] = np.broadcast_to(
+                    np.asarray(eq_active).reshape(-1, model.neq), (n, model.neq)
+                )[i]
+            model.eq_data[:] = (
+                saved_eq if eq_data is None else np.broadcast_to(eq_data, (n,) + saved_eq.shape)[i]
+            )
         for k in range(nstep):
             d.ctrl[:] = u[i, k]
             if xfrc is not None:
@@ -227,4 +260,6 @@ def rollout_loop(
             if not failed[i] and is_blown_up(d.qpos, d.qvel):
                 failed[i], fail_step[i] = True, k
         mujoco.mj_getState(model, d, end[i], STATE_SPEC)
+    if model.neq:
+        model.eq_data[:] = saved_eq
     return RolloutResult(end, qpos, qvel, sens, sites, failed, fail_step)

@@ -158,6 +158,24 @@ def build_scene(
             friction=cfg.friction,
         )
 
+    # The hand-box joint of the vault (§4.2; the one exception to "only the
+    # servos move the character"): a ball-and-socket (connect) constraint per
+    # hand to the world, inactive until the feedback stage switches it on at
+    # the hand's first contact with the box, with its anchor at that point,
+    # and off once the CoM has passed it.
+    if any(o.type == "vault" for o in course.obstacles):
+        for hand in skeleton.HAND_BODIES:
+            spec.add_equality(
+                name=f"grip_{hand}",
+                type=mujoco.mjtEq.mjEQ_CONNECT,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                name1=hand,
+                name2="world",
+                active=False,
+                data=np.zeros(12),  # anchor: the hand body origin; set per trial
+                solref=[0.008, 1.0],  # stiff: a held hand, not a spring (>= 2 steps)
+            )
+
     # Touch sensors: does a character body touch a vault box (the tracking
     # cost and the vault's success criterion ask which body touches it).
     for i, o in enumerate(course.obstacles):
