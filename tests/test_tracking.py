@@ -159,3 +159,10 @@ def test_closure_term_compares_cycle_end_with_cycle_start(model, walk_ref):
     a = s.current.anchor
     assert np.all(Samcon._closure_distance(a, a) == 0)
     assert np.all(Samcon._closure_distance(a, a + 0.1) > 0)
+
+
+def test_skill_name_comes_from_the_recipe_not_the_folder(tmp_path):
+    from terrain_runner.tracking import artifact
+
+    artifact.write_stage(tmp_path / "run_experiment_3", "track", {"x": 1}, skill="run")
+    assert artifact.read_skill_json(tmp_path / "run_experiment_3")["skill"] == "run"

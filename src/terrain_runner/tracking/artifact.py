@@ -135,11 +135,19 @@ def read_skill_json(folder: str | os.PathLike) -> dict:
     return doc
 
 
-def write_stage(folder: str | os.PathLike, stage: str, entry: dict) -> None:
-    """Record one stage's config, provenance, metrics and compute in ``skill.json``."""
+def write_stage(
+    folder: str | os.PathLike, stage: str, entry: dict, *, skill: str | None = None
+) -> None:
+    """Record one stage's config, provenance, metrics and compute in ``skill.json``.
+
+    ``skill`` names the skill (the recipe's, so that a folder copied or renamed
+    for an experiment keeps it); by default the existing name, or the folder's.
+    """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     doc = read_skill_json(folder)
+    if skill is not None:
+        doc["skill"] = skill
     doc["stages"][stage] = entry
     tmp = folder / (SKILL_FILE + ".tmp")
     tmp.write_text(json.dumps(doc, indent=2, sort_keys=False) + "\n")

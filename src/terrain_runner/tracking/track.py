@@ -210,7 +210,7 @@ def track(
         "metrics": metrics,
         "compute": compute,
     }
-    artifact.write_stage(folder, "track", entry)
+    artifact.write_stage(folder, "track", entry, skill=recipe.skill)
     return entry
 
 
