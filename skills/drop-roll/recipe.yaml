@@ -42,3 +42,18 @@ samcon:
   lookahead: 1
   fall_height: 0.08
   seed: 0
+# Feedback (terrain-runner feedback drop-roll): four phases detected from the
+# rollout (lift-off; both feet down; CoM past the kneeling leg; standing up),
+# the run's sets with both feet in phases 2 and 3; Eq. 10 with the task check
+# (only the feet touch the ground at the end, upright).
+feedback:
+  control_steps: 50
+  learn:
+    stages: [1]
+    full_generations: 60
+    refine_generations: 20
+    popsize: 16
+    trials: 8
+    sigma0: 0.2
+    resample_every: 2
+    seed: 0

@@ -29,3 +29,21 @@ samcon:
   lookahead: 1
   touch_penalty: 200
   seed: 0
+# Feedback (terrain-runner feedback vault): three phases detected from the
+# rollout (hand on the box; CoM past the hand; first landing), the jump's
+# sets plus the hands in phase 1, knees and the supporting shoulder as
+# actions; Eq. 10 with the vault's task check. The hand-box joint (grip) is
+# off: this reference was tracked without it, and with it the clean reference
+# itself fails (measured); re-track the vault with it first.
+feedback:
+  control_steps: 10
+  grip: false
+  learn:
+    stages: [1]
+    full_generations: 60
+    refine_generations: 20
+    popsize: 16
+    trials: 8
+    sigma0: 0.2
+    resample_every: 2
+    seed: 0
