@@ -435,34 +435,15 @@ def perturb_states(
 ) -> np.ndarray:
     """``n`` copies of ``state`` with start-state noise (the issue's σ: 0.05 rad, 0.2 m/s).
 
-    Every joint rotation gets a random rotation of ``joint_sigma`` rad per axis
-    (hinges: an added angle); the root linear velocity gets ``root_vel_sigma``
-    m/s per axis. With ``keep_lowest_point`` the root is then moved up or down
-    so that the lowest sole point keeps its height: a stance foot neither sinks
-    into the ground (a 0.05 rad hip error moves it by about 4 cm, which the
-    contact solver would answer with a kick) nor floats above it.
+    See :func:`~terrain_runner.sim.simulation.perturb_rows`.
     """
-    out = np.repeat(np.asarray(state, float)[None], n, axis=0)
-    qpos = out[:, 1 : 1 + model.nq]
-    qvel = out[:, 1 + model.nq :]
-    for j in skeleton.JOINTS:
-        a = j.qpos_adr
-        if j.kind == skeleton.BALL:
-            dq = quat.from_rotvec(rng.normal(0, joint_sigma, (n, 3)))
-            qpos[:, a : a + 4] = quat.mul(qpos[:, a : a + 4], dq)
-        else:
-            qpos[:, a] += rng.normal(0, joint_sigma, n)
-    qvel[:, 0:3] += rng.normal(0, root_vel_sigma, (n, 3))
-    if keep_lowest_point:
-        ids = [model.site(name).id for name in ("right_toe", "right_heel", "left_toe", "left_heel")]
-        d = mujoco.MjData(model)
+    from terrain_runner.sim.simulation import perturb_rows
 
-        def lowest(q):
-            d.qpos[:] = q
-            mujoco.mj_kinematics(model, d)
-            return d.site_xpos[ids, 2].min()
-
-        z0 = lowest(np.asarray(state, float)[1 : 1 + model.nq])
-        for i in range(n):
-            qpos[i, 2] += z0 - lowest(qpos[i])
-    return out
+    return perturb_rows(
+        model,
+        np.repeat(np.asarray(state, float)[None], n, axis=0),
+        rng,
+        joint_sigma=joint_sigma,
+        root_vel_sigma=root_vel_sigma,
+        keep_lowest_point=keep_lowest_point,
+    )

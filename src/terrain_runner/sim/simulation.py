@@ -224,3 +224,51 @@ class Simulation:
 
     def sensor(self, name: str) -> np.ndarray:
         return np.array(self.data.sensor(name).data)
+
+
+def perturb_rows(
+    model: mujoco.MjModel,
+    states: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    joint_sigma: float,
+    root_vel_sigma: float,
+    keep_lowest_point: bool = True,
+) -> np.ndarray:
+    """Full-physics states ``(n, nstate)`` with start-state noise, each row its own draw.
+
+    Every joint rotation gets a random rotation of ``joint_sigma`` rad per axis
+    (hinges: an added angle); the root linear velocity gets ``root_vel_sigma``
+    m/s per axis. With ``keep_lowest_point`` each root is then moved up or
+    down so that the lowest sole point keeps its height: a stance foot neither
+    sinks into the ground (a 0.05 rad hip error moves it by about 4 cm, which
+    the contact solver would answer with a kick) nor floats above it.
+    """
+    from terrain_runner.character import skeleton
+    from terrain_runner.motion import quat
+
+    out = np.array(states, float)
+    n = len(out)
+    qpos = out[:, 1 : 1 + model.nq]
+    qvel = out[:, 1 + model.nq :]
+    before = np.array(qpos)
+    for j in skeleton.JOINTS:
+        a = j.qpos_adr
+        if j.kind == skeleton.BALL:
+            dq = quat.from_rotvec(rng.normal(0, joint_sigma, (n, 3)))
+            qpos[:, a : a + 4] = quat.mul(qpos[:, a : a + 4], dq)
+        else:
+            qpos[:, a] += rng.normal(0, joint_sigma, n)
+    qvel[:, 0:3] += rng.normal(0, root_vel_sigma, (n, 3))
+    if keep_lowest_point:
+        ids = [model.site(s).id for s in ("right_toe", "right_heel", "left_toe", "left_heel")]
+        d = mujoco.MjData(model)
+
+        def lowest(q):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(model, d)
+            return d.site_xpos[ids, 2].min()
+
+        for i in range(n):
+            qpos[i, 2] += lowest(before[i]) - lowest(qpos[i])
+    return out

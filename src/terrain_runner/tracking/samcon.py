@@ -101,6 +101,14 @@ class SamconConfig:
         steps it touches): the clearance term of Eq. 11, read from the scene's
         ``touch_*`` contact sensors.
       touch_allowed: bodies that may touch a vault box (the supporting hand).
+      robust_copies: for robustness, each sample is also simulated from this
+        many perturbed copies of its start state (joint angles
+        ``robust_joint_sigma`` rad per axis, root velocity ``robust_vel_sigma``
+        m/s), with the same controls, and ranked by its own cost plus
+        ``robust_weight`` times theirs (a fallen copy costs ``robust_fall_cost``).
+        It favours controls whose outcome does not hinge on the exact state:
+        a reference that feedback can hold. Costs ``1 + robust_copies`` times
+        the simulation; 0 is plain SAMCON.
       sampled_joints: joints whose targets are perturbed.
       eval_fractions: points in a fragment (fractions of it) where the cost is taken.
       fall_height: root height (m) below which a sample has fallen.
@@ -126,6 +134,11 @@ class SamconConfig:
     closure_weight: float = 0.0
     touch_penalty: float = 0.0
     touch_allowed: tuple[str, ...] = ("right_hand", "left_hand")
+    robust_copies: int = 0
+    robust_weight: float = 1.0
+    robust_joint_sigma: float = 0.02
+    robust_vel_sigma: float = 0.1
+    robust_fall_cost: float = 100.0
     sampled_joints: tuple[str, ...] = DEFAULT_SAMPLED_JOINTS
     eval_fractions: tuple[float, ...] = (1.0,)
     fall_height: float = 0.35
@@ -187,6 +200,9 @@ class SamconConfig:
         """Hash of everything that changes results (not nthread)."""
         d = self.to_dict()
         d.pop("nthread")
+        if not self.robust_copies:  # plain SAMCON: the same hash as before the option
+            for k in [k for k in d if k.startswith("robust_")]:
+                d.pop(k)
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -487,6 +503,29 @@ class Samcon:
         self.sim_wall_seconds += time.perf_counter() - ts
         self.sim_steps += len(start) * ctrl.shape[1]
 
+        robust = None
+        if cfg.robust_copies > 0:
+            from terrain_runner.sim.simulation import perturb_rows
+
+            R = cfg.robust_copies
+            pert = perturb_rows(
+                self.model,
+                np.tile(start, (R, 1)),
+                self.rng,
+                joint_sigma=cfg.robust_joint_sigma,
+                root_vel_sigma=cfg.robust_vel_sigma,
+            )
+            ts = time.perf_counter()
+            rp = self.rollout.rollout(pert, np.tile(ctrl, (R, 1, 1)))
+            self.sim_wall_seconds += time.perf_counter() - ts
+            self.sim_steps += len(pert) * ctrl.shape[1]
+            cp = self._score(k, rp, 0) + sum(
+                (self._score(k + j, rp, j * self.F) for j in range(1, L + 1)), 0.0
+            )
+            down = (rp.qpos[:, :, 2] < cfg.fall_height).any(axis=1) | rp.failed | ~np.isfinite(cp)
+            cp = np.where(down, cfg.robust_fall_cost, cp)
+            robust = cfg.robust_weight * cp.reshape(R, len(start)).mean(axis=0)
+
         # 3. score (own fragment, then the look-ahead); 4. keep the best, many parents
         own = self._score(k, res, 0)
         if cfg.touch_penalty > 0 and len(self._forbidden):
@@ -497,7 +536,7 @@ class Samcon:
         )
         fallen = (res.qpos[:, :, 2] < cfg.fall_height).any(axis=1) | res.failed
         own[fallen] = np.inf
-        rank = own + ahead
+        rank = own + ahead if robust is None else own + ahead + robust
         F = self.F
         end = np.concatenate(
             [
@@ -534,12 +573,13 @@ class Samcon:
         by_path = cfg.select_by == "cumulative" and p > 0 and not restart
         keep = self._select(ps.cum[parent] + rank_s if by_path else rank_s, parent, m)
         if len(keep) == 0:
-            if prot is None:
+            if self.best is None:
                 raise TrackingFailed(
                     f"every sample fell in fragment {k} of pass {p}: try more samples, "
                     "a wider sigma, or check the clip"
                 )
-            # only the protected best path survives: this pass cannot improve on it
+            # every new sample fell (only the protected best path, if any, lives):
+            # this pass cannot improve on the best one, which stays
             self.wall_seconds += time.perf_counter() - t0w
             self.core_seconds += time.process_time() - t0c
             self._finish_pass(fell_at=k)
