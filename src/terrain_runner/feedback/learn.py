@@ -265,6 +265,39 @@ class FeedbackLearner:
         cost = cost.reshape(P, T).mean(axis=1)
         return cost, {"progress": np.asarray(progress).reshape(P, T)}
 
+    def validate(self, candidates: dict[str, FeedbackPolicy], n: int = 32) -> tuple[str, dict]:
+        """Score policies on one fresh set of ``n`` noisy starts at the last stage.
+
+        Returns the name of the best (most successes, then lowest cost) and every
+        candidate's mean progress and cost. The set is drawn from a seed of its
+        own, never used in training, so the choice does not favour the
+        candidate that fitted the training draws.
+        """
+        rng = np.random.default_rng([self.cfg.seed, 10**6])
+        starts = perturb_states(
+            self.loop.model,
+            self.start_state,
+            n,
+            rng,
+            joint_sigma=self.cfg.joint_sigma,
+            root_vel_sigma=self.cfg.root_vel_sigma,
+        )
+        goal = self.cfg.stages[-1]
+        G = self.objective.n_fragments(goal)
+        scores = {}
+        for name, p in candidates.items():
+            ep = self.loop.simulate(
+                starts,
+                G,
+                M=[Mk[None] for Mk in p.M],
+                a_hat=p.a_hat[None],
+                record_steps=getattr(self.objective, "needs_steps", False),
+            )
+            cost, progress = self.objective(ep, goal)
+            scores[name] = {"progress": float(np.mean(progress)), "cost": float(np.mean(cost))}
+        best = max(scores, key=lambda k: (scores[k]["progress"], -scores[k]["cost"]))
+        return best, scores
+
     # ---- checkpoint ----------------------------------------------------------
     def save_checkpoint(self) -> None:
         es = self._es

@@ -21,6 +21,7 @@ import platform
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from terrain_runner import __version__
 from terrain_runner.errors import InputError
@@ -171,10 +172,22 @@ def run(args: argparse.Namespace) -> int:
 def finish(
     folder: Path, skill: str, learner: FeedbackLearner, setup: FeedbackSetup, targets
 ) -> dict:
-    """Store the current policy and the stage record (also for a partial run)."""
-    learner.policy.save(folder / POLICY_FILE)
+    """Store the policy and the stage record (also for a partial run).
+
+    The stored policy is the best on a validation set of noisy starts (its own
+    seed) among the last generation's best, CMA's mean and no feedback at
+    all: a policy that fitted its training draws is not stored over a better one.
+    """
+    candidates = {"generation_best": learner.policy}
+    if learner._es is not None:
+        candidates["cma_mean"] = learner.policy_of(np.asarray(learner._es.mean), learner.factored)
+    candidates["open_loop"] = FeedbackPolicy.zero(setup.structure)
+    chosen, scores = learner.validate(candidates)
+    candidates[chosen].save(folder / POLICY_FILE)
     entry = {
         "complete": learner.done,
+        "chosen": chosen,
+        "validation": scores,
         "config": setup.to_dict(),
         "targets": None
         if targets is None
