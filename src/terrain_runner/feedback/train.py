@@ -49,6 +49,14 @@ def skill_folder(name: str) -> Path:
     return artifact.skill_dir(name)
 
 
+def require_policy(folder: Path) -> Path:
+    """The skill folder's ``feedback.npz``, or an error saying how to make it."""
+    path = Path(folder) / POLICY_FILE
+    if not path.is_file():
+        raise InputError(path, "no policy: run `terrain-runner feedback SKILL` first")
+    return path
+
+
 def load_setup(folder: Path):
     """The skill's name, tracking entry, model, reference and feedback setup."""
     from terrain_runner.tracking.recipe import load_recipe

@@ -683,13 +683,10 @@ def run_feedback(args: argparse.Namespace) -> int:
     """Simulate a skill's feedback policy (closed loop) and its open loop from one start."""
     from terrain_runner.feedback.closedloop import perturb_states
     from terrain_runner.feedback.policy import FeedbackPolicy
-    from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop
+    from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop, require_policy
 
     folder = Path(args.clip)
-    if not (folder / POLICY_FILE).is_file():
-        raise InputError(
-            folder / POLICY_FILE, "no policy: run `terrain-runner feedback SKILL` first"
-        )
+    require_policy(folder)
     if args.cycles < 1:
         raise InputError("--cycles", "must be at least 1")
     strip_path = _check_outputs(args)

@@ -215,13 +215,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_feedback(args: argparse.Namespace) -> int:
     from terrain_runner.feedback.evaluate import feedback_metrics
-    from terrain_runner.feedback.train import POLICY_FILE, skill_folder
+    from terrain_runner.feedback.train import require_policy, skill_folder
 
     folder = skill_folder(args.skill)
-    if not (folder / POLICY_FILE).is_file():
-        raise InputError(
-            folder / POLICY_FILE, "no policy: run `terrain-runner feedback SKILL` first"
-        )
+    require_policy(folder)
     if args.trials < 1:
         raise InputError("--trials", "must be at least 1")
     metrics = feedback_metrics(folder, trials=args.trials, seed=args.seed, progress=print)
