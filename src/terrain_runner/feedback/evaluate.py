@@ -42,7 +42,9 @@ def half_force(forces, rates) -> float | None:
     return None
 
 
-def clearing_metrics(folder, *, trials: int = 200, seed: int = 0, progress=None) -> dict:
+def clearing_metrics(
+    folder, *, trials: int = 200, seed: int = 0, progress=None, noise_scale: float = 1.0
+) -> dict:
     """Start-noise success of a clearing skill, open loop and closed loop (task check + posture)."""
     from terrain_runner.feedback.clearing import ClearingTask
     from terrain_runner.feedback.train import make_loop
@@ -52,8 +54,21 @@ def clearing_metrics(folder, *, trials: int = 200, seed: int = 0, progress=None)
     loop = make_loop(skill, model, ref, setup)
     task = ClearingTask(skill, loop)
     rng = np.random.default_rng(seed)
-    noisy = perturb_states(model, ref.start_state, trials, rng)
-    out: dict = {"skill": skill, "stage": "feedback", "trials": trials, "seed": seed}
+    noisy = perturb_states(
+        model,
+        ref.start_state,
+        trials,
+        rng,
+        joint_sigma=0.05 * noise_scale,
+        root_vel_sigma=0.2 * noise_scale,
+    )
+    out: dict = {
+        "skill": skill,
+        "stage": "feedback",
+        "trials": trials,
+        "seed": seed,
+        "noise_scale": noise_scale,
+    }
     t0 = time.process_time()
     for mode in ("open_loop", "closed_loop"):
         M = None if mode == "open_loop" else [Mk[None] for Mk in policy.M]
@@ -70,16 +85,28 @@ def clearing_metrics(folder, *, trials: int = 200, seed: int = 0, progress=None)
     return out
 
 
-def feedback_metrics(folder, *, trials: int = 200, seed: int = 0, progress=None) -> dict:
+def feedback_metrics(
+    folder, *, trials: int = 200, seed: int = 0, progress=None, noise_scale: float = 1.0
+) -> dict:
+    """The harness; ``noise_scale`` scales the start noise (1: the issue's σ)."""
     skill, _track, model, ref, setup = load_setup(folder)
     if skill != "run":
-        return clearing_metrics(folder, trials=trials, seed=seed, progress=progress)
+        return clearing_metrics(
+            folder, trials=trials, seed=seed, progress=progress, noise_scale=noise_scale
+        )
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = ClosedLoop(model, ref, setup.structure, control_steps=setup.control_steps)
     G = RUN_CYCLES * ref.K
     cycle_steps = ref.K * ref.F
     rng = np.random.default_rng(seed)
-    noisy = perturb_states(model, ref.start_state, trials, rng)
+    noisy = perturb_states(
+        model,
+        ref.start_state,
+        trials,
+        rng,
+        joint_sigma=0.05 * noise_scale,
+        root_vel_sigma=0.2 * noise_scale,
+    )
     clean = np.repeat(ref.start_state[None], trials, axis=0)
     pushes = {}
     for f in PUSH_FORCES:

@@ -266,7 +266,7 @@ class FeedbackLearner:
         return cost, {"progress": np.asarray(progress).reshape(P, T)}
 
     def validate(self, candidates: dict[str, FeedbackPolicy], n: int = 32) -> tuple[str, dict]:
-        """Score policies on one fresh set of ``n`` noisy starts at the last stage.
+        """Score policies on one fresh set of ``n`` noisy starts at the last stage (and its noise).
 
         Returns the name of the best (most successes, then lowest cost) and every
         candidate's mean progress and cost. The set is drawn from a seed of its
@@ -274,13 +274,14 @@ class FeedbackLearner:
         candidate that fitted the training draws.
         """
         rng = np.random.default_rng([self.cfg.seed, 10**6])
+        scale = self.cfg.stage_noise[-1] if self.cfg.stage_noise else 1.0
         starts = perturb_states(
             self.loop.model,
             self.start_state,
             n,
             rng,
-            joint_sigma=self.cfg.joint_sigma,
-            root_vel_sigma=self.cfg.root_vel_sigma,
+            joint_sigma=self.cfg.joint_sigma * scale,
+            root_vel_sigma=self.cfg.root_vel_sigma * scale,
         )
         goal = self.cfg.stages[-1]
         G = self.objective.n_fragments(goal)

@@ -211,6 +211,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="FILE", help="write the metrics to this JSON file")
     p.add_argument("--trials", type=int, default=200, help="feedback: trials per condition")
     p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
+    p.add_argument(
+        "--noise-scale",
+        type=float,
+        default=1.0,
+        help="feedback: multiply the start noise (default 1: joint 0.05 rad, root 0.2 m/s)",
+    )
 
 
 def run_feedback(args: argparse.Namespace) -> int:
@@ -221,12 +227,17 @@ def run_feedback(args: argparse.Namespace) -> int:
     require_policy(folder)
     if args.trials < 1:
         raise InputError("--trials", "must be at least 1")
-    metrics = feedback_metrics(folder, trials=args.trials, seed=args.seed, progress=print)
+    if args.noise_scale < 0:
+        raise InputError("--noise-scale", "must be >= 0")
+    metrics = feedback_metrics(
+        folder, trials=args.trials, seed=args.seed, progress=print, noise_scale=args.noise_scale
+    )
     doc = artifact.read_skill_json(folder)
     entry = doc["stages"].get("feedback", {})
     metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
     metrics["complete"] = entry.get("complete")
-    artifact.write_stage(folder, "feedback", {**entry, "metrics": metrics})
+    if args.noise_scale == 1.0:  # the skill's record holds the test only
+        artifact.write_stage(folder, "feedback", {**entry, "metrics": metrics})
     for mode in ("open_loop", "closed_loop"):
         r = metrics[mode]
         if "push_success" not in r:
