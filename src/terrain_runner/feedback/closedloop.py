@@ -256,7 +256,8 @@ class ClosedLoop:
           start_fragment: the reference fragment the start states are at.
           first_action: ``(b, m)`` actions (right-stance frame, like the
             policy's output) held over the first fragment instead of the
-            policy's: the samples of guided learning.
+            policy's (the samples of guided learning), or ``(b, G', m)``
+            actions for each of the first G' fragments (a schedule).
           record_states: keep the state at every control point (``Episode.states``).
           record_steps: keep per-step records for task checks (``Episode.steps``).
         """
@@ -287,6 +288,10 @@ class ClosedLoop:
         c = self.control_steps
         per_frag = ref.F // c
         self.phases.start(b)
+        if first_action is not None:
+            first_action = np.asarray(first_action, float)
+            if first_action.ndim == 2:
+                first_action = first_action[:, None, :]
         n_ref = len(self._s_ref[0]) - 1  # control points per pass of the reference
         j0 = start_fragment * per_frag
         states_rec = (
@@ -337,11 +342,11 @@ class ClosedLoop:
                     bdev[rid, g, : xm.shape[1]] = xm
                 if j == G * per_frag:
                     continue
-                if first_action is not None and g == 0:
+                if first_action is not None and g < first_action.shape[1]:
                     da = delta_ctrl_batch(
                         s,
                         np.zeros((1, s.m, s.n(ph))),
-                        first_action[rid],
+                        first_action[rid, g],
                         ds,
                         ph,
                         st_rows == 1,
