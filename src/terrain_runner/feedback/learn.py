@@ -265,6 +265,12 @@ class FeedbackLearner:
         cost = cost.reshape(P, T).mean(axis=1)
         return cost, {"progress": np.asarray(progress).reshape(P, T)}
 
+    def mean_policy(self) -> FeedbackPolicy | None:
+        """The policy at CMA's current mean (None before the first generation)."""
+        if self._es is None:
+            return None
+        return self.policy_of(np.asarray(self._es.mean), self.factored)
+
     def validate(self, candidates: dict[str, FeedbackPolicy], n: int = 32) -> tuple[str, dict]:
         """Score policies on one fresh set of ``n`` noisy starts at the last stage (and its noise).
 

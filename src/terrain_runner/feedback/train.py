@@ -21,7 +21,6 @@ import platform
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 from terrain_runner import __version__
 from terrain_runner.errors import InputError
@@ -187,8 +186,9 @@ def finish(
     all: a policy that fitted its training draws is not stored over a better one.
     """
     candidates = {"generation_best": learner.policy}
-    if learner._es is not None:
-        candidates["cma_mean"] = learner.policy_of(np.asarray(learner._es.mean), learner.factored)
+    mean = learner.mean_policy()
+    if mean is not None:
+        candidates["cma_mean"] = mean
     candidates["open_loop"] = FeedbackPolicy.zero(setup.structure)
     chosen, scores = learner.validate(candidates)
     candidates[chosen].save(folder / POLICY_FILE)
