@@ -351,3 +351,28 @@ def test_vault_grip_holds_the_hand_from_first_contact_until_the_com_passes():
     hand = skeleton.BODY_NAMES.index("left_hand") if loop.phases.hand[0] == 1 else None
     assert hand is not None
     del ep
+
+
+def test_distill_fits_one_law_per_fragment_and_runs_in_the_harness(tmp_path):
+    """method: distill: sampling control, a regression per fragment, a clock-phased policy."""
+    from terrain_runner.cli import main
+
+    folder = tmp_path / "jump"
+    shutil.copytree(REPO / "skills" / "jump", folder, ignore=shutil.ignore_patterns("feedback*"))
+    recipe = (folder / "recipe.yaml").read_text().split("\nfeedback:")[0]
+    recipe += (
+        "\nfeedback:\n  method: distill\n"
+        "  distill: {starts: 4, samples: 4, lookahead: 1, ridge: 3.0}\n"
+    )
+    (folder / "recipe.yaml").write_text(recipe)
+    assert main(["feedback", str(folder), "--quiet", "--threads", "1"]) == 0
+    doc = json.loads((folder / "skill.json").read_text())
+    entry = doc["stages"]["feedback"]
+    assert entry["method"] == "distill" and entry["compute"]["core_seconds"] > 0
+    K = len(entry["config"]["structure"]["sensors"])
+    with np.load(folder / "feedback.npz", allow_pickle=False) as z:
+        assert {f"M_{k}" for k in range(K)} <= set(z.files) and z["a_hat"].shape == (K, 9)
+    out = tmp_path / "fb.json"
+    assert main(["evaluate", str(folder), "--stage", "feedback", "--trials", "4",
+                 "--json", str(out)]) == 0
+    assert 0.0 <= json.loads(out.read_text())["closed_loop"]["start_noise_success"] <= 1.0

@@ -42,11 +42,15 @@ samcon:
   lookahead: 1
   fall_height: 0.08
   seed: 0
+# One linear law per control fragment, distilled from sampling-based control
+# (method: distill; the CMA settings below are those of method: cma).
 # Feedback (terrain-runner feedback drop-roll): four phases detected from the
 # rollout (lift-off; both feet down; CoM past the kneeling leg; standing up),
 # the run's sets with both feet in phases 2 and 3; Eq. 10 with the task check
 # (only the feet touch the ground at the end, upright).
 feedback:
+  method: distill
+  distill: {starts: 80, samples: 32, lookahead: 2, ridge: 3.0, seed: 0}
   control_steps: 50
   learn:
     stages: [1]

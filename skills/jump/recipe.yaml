@@ -25,10 +25,14 @@ samcon:
   lookahead: 1
   seed: 0
 # Feedback (terrain-runner feedback jump): the run's sets plus the swing foot
-# relative to the root (§3), acting at fragment starts; Eq. 10 with the task
-# check of skills' feedback (feet on the step top, upright at the end).
+# relative to the root (§3), acting at fragment starts. One linear law per
+# control fragment, distilled from sampling-based control (feedback/distill.py):
+# one law for the whole jump, learned by CMA-ES (method: cma, the settings in
+# learn), reached 5 % from noisy starts against 3.5 % open loop.
 feedback:
   control_steps: 50
+  method: distill
+  distill: {starts: 160, samples: 48, lookahead: 2, ridge: 3.0, seed: 0}
   learn:
     stages: [1]
     full_generations: 80

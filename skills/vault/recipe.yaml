@@ -29,6 +29,8 @@ samcon:
   lookahead: 1
   touch_penalty: 200
   seed: 0
+# One linear law per control fragment, distilled from sampling-based control
+# (method: distill; the CMA settings below are those of method: cma).
 # Feedback (terrain-runner feedback vault): three phases detected from the
 # rollout (hand on the box; CoM past the hand; first landing), the jump's
 # sets plus the hands in phase 1, knees and the supporting shoulder as
@@ -36,6 +38,8 @@ samcon:
 # off: this reference was tracked without it, and with it the clean reference
 # itself fails (measured); re-track the vault with it first.
 feedback:
+  method: distill
+  distill: {starts: 120, samples: 48, lookahead: 2, ridge: 3.0, seed: 0}
   control_steps: 10
   grip: false
   learn:

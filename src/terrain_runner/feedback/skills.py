@@ -64,6 +64,8 @@ class FeedbackSetup:
     learn: LearnConfig
     control_steps: int | None = None  # None: once per fragment
     grip: bool = False  # vault: the hand-box ball joint (the recipe's feedback.grip)
+    method: str = "cma"  # "cma" (one law per phase, CMA-ES) or "distill" (one per fragment)
+    distill: dict | None = None  # DistillConfig settings for method "distill"
 
     def to_dict(self) -> dict:
         return {
@@ -71,6 +73,8 @@ class FeedbackSetup:
             "learn": self.learn.to_dict(),
             "control_steps": self.control_steps,
             "grip": self.grip,
+            "method": self.method,
+            "distill": self.distill,
         }
 
 
@@ -86,6 +90,8 @@ def setup_for(
     base = DEFAULT_STRUCTURES[skill]
     o = dict(overrides or {})
     unknown = set(o) - {
+        "method",
+        "distill",
         "grip",
         "actions",
         "sensors",
@@ -110,7 +116,17 @@ def setup_for(
     grip = bool(o.get("grip", False))
     if grip and skill != "vault":
         raise InputError(recipe_path, "feedback: grip (the hand-box joint) is for the vault only")
-    return FeedbackSetup(structure, learn, None if cs is None else int(cs), grip)
+    method = str(o.get("method", "cma"))
+    if method not in ("cma", "distill"):
+        raise InputError(recipe_path, f"feedback: method must be cma or distill, got {method!r}")
+    distill = dict(o.get("distill") or {})
+    try:
+        from terrain_runner.feedback.distill import DistillConfig
+
+        DistillConfig.from_dict(distill)
+    except TypeError as e:
+        raise InputError(recipe_path, f"feedback: distill: {e}") from None
+    return FeedbackSetup(structure, learn, None if cs is None else int(cs), grip, method, distill)
 
 
 def with_learn(setup: FeedbackSetup, **changes) -> FeedbackSetup:

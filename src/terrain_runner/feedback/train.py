@@ -18,9 +18,11 @@ import argparse
 import datetime
 import os
 import platform
+import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from terrain_runner import __version__
 from terrain_runner.errors import InputError
@@ -90,6 +92,13 @@ def load_setup(folder: Path):
         from terrain_runner.feedback.clearing import clearing_reference
 
         ref = clearing_reference(folder, F=F, dt=model.opt.timestep)
+    if setup.method == "distill":  # one law per reference fragment, switched by the clock
+        import dataclasses
+
+        from terrain_runner.feedback.distill import time_varying
+
+        setup = dataclasses.replace(setup, structure=time_varying(setup.structure, ref.K))
+        ref = dataclasses.replace(ref, phase=np.arange(ref.K))
     return recipe.skill, track, model, ref, setup
 
 
@@ -98,7 +107,12 @@ def make_loop(skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *
     from terrain_runner.feedback.clearing import ALLOWED, FALL_HEIGHT
     from terrain_runner.feedback.phases import detector_for
 
-    kw = {"phases": detector_for(skill, model, ref.phase, grip=setup.grip)}
+    if setup.method == "distill":
+        from terrain_runner.feedback.phases import ClockPhases
+
+        kw = {"phases": ClockPhases(ref.phase)}
+    else:
+        kw = {"phases": detector_for(skill, model, ref.phase, grip=setup.grip)}
     if skill in ALLOWED:
         kw.update(allowed=ALLOWED[skill], fall_height=FALL_HEIGHT[skill])
     return ClosedLoop(
@@ -130,9 +144,67 @@ def make_learner(
     return loop, targets, learner
 
 
+def run_distill(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args) -> int:
+    """``feedback`` with method "distill": sampling control, then a regression per fragment."""
+    from terrain_runner.feedback.distill import DistillConfig, distill
+
+    cfg = DistillConfig.from_dict(setup.distill or {})
+    loop = make_loop(skill, model, ref, setup, nthread=args.threads)
+    task = None
+    if skill != "run":
+        from terrain_runner.feedback.clearing import ClearingTask
+
+        task = ClearingTask(skill, loop)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        G = ref.K * (cfg.cycles if ref.cyclic else 1)
+        bar = tqdm(total=G, desc=f"distill {skill}", unit="fragment")
+    t_wall = time.perf_counter()
+    policy, stats = distill(
+        loop,
+        ref.start_state,
+        cfg,
+        task=task,
+        progress=(lambda g, G: bar.update(1)) if bar is not None else None,
+    )
+    if bar is not None:
+        bar.close()
+    policy.save(folder / POLICY_FILE)
+    entry = {
+        "complete": True,
+        "method": "distill",
+        "chosen": "distilled",
+        "config": {**setup.to_dict(), "distill": cfg.to_dict()},
+        "provenance": {
+            "terrain_runner": __version__,
+            "mujoco": mujoco.__version__,
+            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "command": f"terrain-runner feedback {skill}",
+            "distill": stats,
+        },
+        "compute": {
+            "core_seconds": stats["core_seconds"],
+            "wall_seconds": time.perf_counter() - t_wall,
+            "sim_steps": stats["sim_steps"],
+            "machine": f"{platform.machine()} {os.cpu_count()} cpus",
+        },
+    }
+    artifact.write_stage(folder, "feedback", entry)
+    print(
+        f"{skill}: distilled feedback ({ref.K} fragment laws) from sampling control that "
+        f"succeeded from {stats['sampled_control_success']:.0%} of {cfg.starts} noisy starts; "
+        f"wrote {folder / POLICY_FILE}"
+    )
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     folder = skill_folder(args.skill)
     skill, track, model, ref, setup = load_setup(folder)
+    if setup.method == "distill":
+        return run_distill(folder, skill, model, ref, setup, args)
     loop, targets, learner = make_learner(folder, skill, model, ref, setup, nthread=args.threads)
     resumed = False
     if args.fresh:
