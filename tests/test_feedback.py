@@ -362,7 +362,7 @@ def test_distill_fits_one_law_per_fragment_and_runs_in_the_harness(tmp_path):
     recipe = (folder / "recipe.yaml").read_text().split("\nfeedback:")[0]
     recipe += (
         "\nfeedback:\n  method: distill\n"
-        "  distill: {starts: 4, samples: 4, lookahead: 1, ridge: 3.0}\n"
+        "  distill: {starts: 8, samples: 24, lookahead: 2, ridge: 3.0}\n"
     )
     (folder / "recipe.yaml").write_text(recipe)
     assert main(["feedback", str(folder), "--quiet", "--threads", "1"]) == 0

@@ -42,6 +42,11 @@ class DistillConfig:
       lookahead: open-loop fragments after the sampled one, before scoring.
       cycles: for a cyclic skill, run cycles of data (fragments = cycles × K).
       ridge: ridge penalty of each fragment's regression.
+      dagger_rounds: rounds that run the distilled policy from fresh noisy
+        starts (for ``dagger_cycles`` cycles, or the clip), label the states
+        it visits with sampling control, and refit on all labels so far: the
+        data follow the policy, so errors it makes are in them.
+      dagger_cycles: cycles each DAgger rollout runs (a cyclic skill).
       fall_cost: the score of a sample that falls.
       seed: seeds the noise and the samples.
     """
@@ -51,6 +56,8 @@ class DistillConfig:
     lookahead: int = 2
     cycles: int = 3
     ridge: float = 3.0
+    dagger_rounds: int = 0
+    dagger_cycles: int = 10
     fall_cost: float = 50.0
     seed: int = 0
 
@@ -122,17 +129,48 @@ def distill(
         good, _ = task.check(ep)
     else:
         good = ep.survived
-    Ms, As = [], []
-    for k in range(ref.K):
-        cols = np.arange(k, G, ref.K)
-        xk = X[good][:, cols].reshape(-1, s.n(0))
-        yk = Y[good][:, cols].reshape(-1, s.m)
-        Xa = np.hstack([xk, np.ones((len(xk), 1))])
-        R = cfg.ridge * np.eye(Xa.shape[1])
-        R[-1, -1] = 0.0
-        W = np.linalg.solve(Xa.T @ Xa + R, Xa.T @ yk)
-        Ms.append(W[:-1].T)
-        As.append(W[-1])
+    # the data: (state deviation, chosen action, reference fragment)
+    gi = np.tile(np.arange(G), int(good.sum()))
+    data_x = [X[good].reshape(-1, s.n(0))]
+    data_y = [Y[good].reshape(-1, s.m)]
+    data_k = [gi % ref.K]
+    Ms, As = _fit(data_x, data_y, data_k, ref.K, cfg.ridge)
+    rounds = []
+    for r in range(cfg.dagger_rounds):
+        policy = FeedbackPolicy(s, tuple(Ms), np.array(As))
+        st0 = perturb_states(loop.model, start_state, B, np.random.default_rng([cfg.seed, 3, r]))
+        Gd = ref.K * (cfg.dagger_cycles if ref.cyclic else 1)
+        ep = loop.simulate(
+            st0, Gd, M=[m[None] for m in policy.M], a_hat=policy.a_hat[None], record_states=True
+        )
+        S = ep.states[:, :-1]  # (B, Gd, nstate) at fragment starts (control_steps = F)
+        bi, gg = np.nonzero(~np.isnan(S[..., 0]))
+        for g in np.unique(gg):
+            rows = bi[gg == g]
+            states = S[rows, g]
+            x = deviations(loop, states, g)
+            L = min(cfg.lookahead, Gd - 1 - g) if ref.cyclic else min(cfg.lookahead, ref.K - 1 - g)
+            A = rng.uniform(-s.action_limit, s.action_limit, (len(rows), N, s.m))
+            A[:, 0] = np.clip(
+                x @ policy.M[g % ref.K].T + policy.a_hat[g % ref.K], -s.action_limit, s.action_limit
+            )
+            e = loop.simulate(
+                np.repeat(states, N, 0), 1 + L, start_fragment=g, first_action=A.reshape(-1, s.m)
+            )
+            c = (e.deviation + cfg.fall_cost * (e.fall_step >= 0)).reshape(len(rows), N)
+            data_x.append(x)
+            data_y.append(A[np.arange(len(rows)), c.argmin(1)])
+            data_k.append(np.full(len(rows), g % ref.K))
+        Ms, As = _fit(data_x, data_y, data_k, ref.K, cfg.ridge)
+        rounds.append(
+            {
+                "round": r,
+                "states_labelled": int(len(bi)),
+                "median_fragments_before": float(np.median(ep.survival_steps() / ref.F)),
+            }
+        )
+        if progress:
+            progress(None, None)
     policy = FeedbackPolicy(s, tuple(Ms), np.array(As))
     stats = {
         "sampled_control_success": float(good.mean()),
@@ -140,5 +178,27 @@ def distill(
         "labels": int(good.sum() * G),
         "core_seconds": time.process_time() - t0,
         "sim_steps": int(loop.steps_simulated),
+        "dagger": rounds,
     }
     return policy, stats
+
+
+def _fit(xs, ys, ks, K: int, ridge: float):
+    """One ridge regression per reference fragment over all labels so far."""
+    X, Y, Kk = np.concatenate(xs), np.concatenate(ys), np.concatenate(ks)
+    if len(X) == 0:
+        raise ValueError("sampling control carried no trial through: nothing to distil")
+    Ms, As = [], []
+    for k in range(K):
+        sel = Kk == k
+        if not sel.any():  # no trial to imitate here: no feedback in this fragment
+            Ms.append(np.zeros((Y.shape[1], X.shape[1])))
+            As.append(np.zeros(Y.shape[1]))
+            continue
+        Xa = np.hstack([X[sel], np.ones((sel.sum(), 1))])
+        R = ridge * np.eye(Xa.shape[1])
+        R[-1, -1] = 1e-9  # the affine term is (almost) not penalized
+        W = np.linalg.solve(Xa.T @ Xa + R, Xa.T @ Y[sel])
+        Ms.append(W[:-1].T)
+        As.append(W[-1])
+    return Ms, As

@@ -162,13 +162,22 @@ def run_distill(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args
         G = ref.K * (cfg.cycles if ref.cyclic else 1)
         bar = tqdm(total=G, desc=f"distill {skill}", unit="fragment")
     t_wall = time.perf_counter()
-    policy, stats = distill(
-        loop,
-        ref.start_state,
-        cfg,
-        task=task,
-        progress=(lambda g, G: bar.update(1)) if bar is not None else None,
-    )
+    try:
+        policy, stats = distill(
+            loop,
+            ref.start_state,
+            cfg,
+            task=task,
+            progress=(
+                lambda g, G: bar.update(1) if g is not None else bar.write("DAgger round done")
+            )
+            if bar is not None
+            else None,
+        )
+    except ValueError as e:
+        raise InputError(
+            folder / "recipe.yaml", f"feedback distill: {e}; try more starts or samples"
+        ) from None
     if bar is not None:
         bar.close()
     policy.save(folder / POLICY_FILE)
