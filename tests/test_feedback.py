@@ -286,7 +286,11 @@ def test_phases_are_detected_in_order_on_the_reference(skill, n):
 
     from terrain_runner.feedback.train import load_setup, make_loop
 
+    import dataclasses
+
     _, _, model, ref, setup = load_setup(Path(REPO / "skills" / skill))
+    # the paper's multi-phase policy (method cma), whatever the recipe's method
+    setup = dataclasses.replace(setup, method="cma", structure=DEFAULT_STRUCTURES[skill])
     loop = make_loop(skill, model, ref, setup, nthread=1)
     assert setup.structure.n_phases == loop.phases.n == n
     seen = []
