@@ -26,7 +26,12 @@ samcon:
   cycle_fragments: 8
   closure_weight: 20
   seed: 0
-# Feedback (terrain-runner feedback run): the paper's sets, s = {q_0, c, ċ, d}
+# Feedback (terrain-runner feedback run): one linear law per control fragment,
+# distilled from sampling-based control with two DAgger rounds (method:
+# distill); 0 % over 20 cycles from noisy starts, median 1.7 cycles. The CMA-ES
+# route (method: cma, the learn settings below) is recorded in
+# feedback_checkpoint.npz and feedback_learning.png: median 1.5 cycles.
+# The CMA-ES settings: the paper's sets, s = {q_0, c, ċ, d}
 # and a = {swing hip, stance hip, waist}, r = 3, acting at fragment starts.
 # CMA-ES with noisy starts in every generation, a curriculum on the noise
 # (0.4 of the test's at the 2-cycle stage halved the median cost after 60
@@ -35,6 +40,8 @@ samcon:
 # first policies survived by turning 46 deg a cycle.
 feedback:
   control_steps: 50
+  method: distill
+  distill: {starts: 100, samples: 48, lookahead: 2, cycles: 3, ridge: 3.0, dagger_rounds: 2, dagger_cycles: 10, seed: 0}
   learn:
     stages: [2, 5, 10, 20]
     stage_noise: [0.4, 0.7, 1.0, 1.0]
