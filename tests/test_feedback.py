@@ -317,6 +317,8 @@ def test_play_feedback_reports_closed_and_open_loop(tmp_path):
 
     folder = tmp_path / "run"
     shutil.copytree(RUN_DIR, folder, ignore=shutil.ignore_patterns("feedback*"))
+    recipe = (folder / "recipe.yaml").read_text().split("\nfeedback:")[0]
+    (folder / "recipe.yaml").write_text(recipe + "\nfeedback:\n  method: cma\n")
     FeedbackPolicy.zero(RUN).save(folder / "feedback.npz")
     out = tmp_path / "play.json"
     assert main(["play", str(folder), "--feedback", "--cycles", "1", "--json", str(out)]) == 0
