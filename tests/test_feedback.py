@@ -282,11 +282,10 @@ def test_guided_regression_recovers_a_linear_law(run_setup):
 @pytest.mark.parametrize("skill,n", [("vault", 3), ("drop-roll", 4)])
 def test_phases_are_detected_in_order_on_the_reference(skill, n):
     """Phase switches come from the rollout's events and visit every phase once, in order."""
+    import dataclasses
     from pathlib import Path
 
     from terrain_runner.feedback.train import load_setup, make_loop
-
-    import dataclasses
 
     _, _, model, ref, setup = load_setup(Path(REPO / "skills" / skill))
     # the paper's multi-phase policy (method cma), whatever the recipe's method
@@ -379,6 +378,8 @@ def test_distill_fits_one_law_per_fragment_and_runs_in_the_harness(tmp_path):
     with np.load(folder / "feedback.npz", allow_pickle=False) as z:
         assert {f"M_{k}" for k in range(K)} <= set(z.files) and z["a_hat"].shape == (K, 9)
     out = tmp_path / "fb.json"
-    assert main(["evaluate", str(folder), "--stage", "feedback", "--trials", "4",
-                 "--json", str(out)]) == 0
+    assert (
+        main(["evaluate", str(folder), "--stage", "feedback", "--trials", "4", "--json", str(out)])
+        == 0
+    )
     assert 0.0 <= json.loads(out.read_text())["closed_loop"]["start_noise_success"] <= 1.0
