@@ -26,6 +26,14 @@ PUSH_FORCES = (50.0, 100.0, 150.0, 200.0, 300.0)
 RUN_CYCLES = 20
 
 
+def _modes(policy: FeedbackPolicy):
+    """``(name, M, a_hat)`` of the open loop (no feedback) and of the closed loop."""
+    return [
+        ("open_loop", None, None),
+        ("closed_loop", [Mk[None] for Mk in policy.M], policy.a_hat[None]),
+    ]
+
+
 def half_force(forces, rates) -> float | None:
     """The force (N) where success crosses 50 %, linearly between measured points.
 
@@ -70,9 +78,7 @@ def clearing_metrics(
         "noise_scale": noise_scale,
     }
     t0 = time.process_time()
-    for mode in ("open_loop", "closed_loop"):
-        M = None if mode == "open_loop" else [Mk[None] for Mk in policy.M]
-        a_hat = None if mode == "open_loop" else policy.a_hat[None]
+    for mode, M, a_hat in _modes(policy):
         ep = loop.simulate(noisy, ref.K, M=M, a_hat=a_hat, record_steps=True)
         ok, details = task.check(ep)
         out[mode] = {
@@ -118,12 +124,11 @@ def feedback_metrics(
         "stage": "feedback",
         "trials": trials,
         "seed": seed,
+        "noise_scale": noise_scale,
         "cycles_goal": RUN_CYCLES,
     }
     t0 = time.process_time()
-    for mode in ("open_loop", "closed_loop"):
-        M = None if mode == "open_loop" else [Mk[None] for Mk in policy.M]
-        a_hat = None if mode == "open_loop" else policy.a_hat[None]
+    for mode, M, a_hat in _modes(policy):
         ep = loop.simulate(noisy, G, M=M, a_hat=a_hat)
         cycles = ep.survival_steps() / cycle_steps
         res = {
