@@ -18,12 +18,26 @@ import time
 
 import numpy as np
 
-from terrain_runner.feedback.closedloop import ClosedLoop, Push, perturb_states
+from terrain_runner.feedback.closedloop import Push, perturb_states
 from terrain_runner.feedback.policy import FeedbackPolicy
-from terrain_runner.feedback.train import POLICY_FILE, load_setup
+from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop
 
 PUSH_FORCES = (50.0, 100.0, 150.0, 200.0, 300.0)
+JOINT_SIGMA = 0.05  # rad per joint axis (the issue's start noise)
+ROOT_VEL_SIGMA = 0.2  # m/s per axis
 RUN_CYCLES = 20
+
+
+def _noisy_starts(model, ref, trials: int, rng, noise_scale: float) -> np.ndarray:
+    """The harness's start states: the reference start with the issue's noise, scaled."""
+    return perturb_states(
+        model,
+        ref.start_state,
+        trials,
+        rng,
+        joint_sigma=JOINT_SIGMA * noise_scale,
+        root_vel_sigma=ROOT_VEL_SIGMA * noise_scale,
+    )
 
 
 def _modes(policy: FeedbackPolicy):
@@ -55,21 +69,13 @@ def clearing_metrics(
 ) -> dict:
     """Start-noise success of a clearing skill, open loop and closed loop (task check + posture)."""
     from terrain_runner.feedback.clearing import ClearingTask
-    from terrain_runner.feedback.train import make_loop
 
     skill, _track, model, ref, setup = load_setup(folder)
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = make_loop(skill, model, ref, setup)
     task = ClearingTask(skill, loop)
     rng = np.random.default_rng(seed)
-    noisy = perturb_states(
-        model,
-        ref.start_state,
-        trials,
-        rng,
-        joint_sigma=0.05 * noise_scale,
-        root_vel_sigma=0.2 * noise_scale,
-    )
+    noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
     out: dict = {
         "skill": skill,
         "stage": "feedback",
@@ -101,18 +107,11 @@ def feedback_metrics(
             folder, trials=trials, seed=seed, progress=progress, noise_scale=noise_scale
         )
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
-    loop = ClosedLoop(model, ref, setup.structure, control_steps=setup.control_steps)
+    loop = make_loop(skill, model, ref, setup)
     G = RUN_CYCLES * ref.K
     cycle_steps = ref.K * ref.F
     rng = np.random.default_rng(seed)
-    noisy = perturb_states(
-        model,
-        ref.start_state,
-        trials,
-        rng,
-        joint_sigma=0.05 * noise_scale,
-        root_vel_sigma=0.2 * noise_scale,
-    )
+    noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
     clean = np.repeat(ref.start_state[None], trials, axis=0)
     pushes = {}
     for f in PUSH_FORCES:
