@@ -383,3 +383,21 @@ def test_distill_fits_one_law_per_fragment_and_runs_in_the_harness(tmp_path):
         == 0
     )
     assert 0.0 <= json.loads(out.read_text())["closed_loop"]["start_noise_success"] <= 1.0
+
+
+def test_dagger_labels_the_fragment_starts_the_policy_visits():
+    """DAgger rounds label one state per visited fragment, also when the policy acts more often."""
+    from pathlib import Path
+
+    from terrain_runner.feedback.distill import DistillConfig, distill
+    from terrain_runner.feedback.train import load_setup, make_loop
+
+    _, _, model, ref, setup = load_setup(Path(REPO / "skills" / "vault"))
+    loop = make_loop("vault", model, ref, setup, nthread=1)
+    assert loop.control_steps < ref.F  # the vault acts every 20 ms: 5 points a fragment
+    cfg = DistillConfig(starts=6, samples=6, lookahead=1, dagger_rounds=1, seed=3)
+    policy, stats = distill(loop, ref.start_state, cfg)  # imitates every trial that stays up
+    (r,) = stats["dagger"]
+    assert 0 < r["states_labelled"] <= cfg.starts * ref.K
+    assert 0.0 <= r["success_before"] <= 1.0
+    assert len(policy.M) == ref.K

@@ -141,9 +141,16 @@ def distill(
         st0 = perturb_states(loop.model, start_state, B, np.random.default_rng([cfg.seed, 3, r]))
         Gd = ref.K * (cfg.dagger_cycles if ref.cyclic else 1)
         ep = loop.simulate(
-            st0, Gd, M=[m[None] for m in policy.M], a_hat=policy.a_hat[None], record_states=True
+            st0,
+            Gd,
+            M=[m[None] for m in policy.M],
+            a_hat=policy.a_hat[None],
+            record_states=True,
+            record_steps=task is not None,
         )
-        S = ep.states[:, :-1]  # (B, Gd, nstate) at fragment starts (control_steps = F)
+        ok = task.check(ep)[0] if task is not None else ep.survived
+        per_frag = ref.F // loop.control_steps
+        S = ep.states[:, : Gd * per_frag : per_frag]  # (B, Gd, nstate) at fragment starts
         bi, gg = np.nonzero(~np.isnan(S[..., 0]))
         for g in np.unique(gg):
             rows = bi[gg == g]
@@ -167,6 +174,7 @@ def distill(
                 "round": r,
                 "states_labelled": int(len(bi)),
                 "median_fragments_before": float(np.median(ep.survival_steps() / ref.F)),
+                "success_before": float(np.mean(ok)),
             }
         )
         if progress:
