@@ -326,6 +326,15 @@ def test_play_feedback_reports_closed_and_open_loop(tmp_path):
     assert r["closed_loop_fell_at_s"] is None and r["open_loop_fell_at_s"] is None
     assert r["simulated_s"] == pytest.approx(0.8)
     assert main(["play", str(REPO / "skills" / "run"), "--feedback", "--cycles", "0"]) == 2
+    # the harness's push, on both: a hard one knocks the zero policy over after it starts
+    args = ["play", str(folder), "--feedback", "--cycles", "2", "--json", str(out)]
+    assert main(args + ["--push", "900", "--push-at", "0.2"]) == 0
+    r = json.loads(out.read_text())
+    assert r["push_n"] == 900 and r["push_at_s"] == 0.2
+    assert r["closed_loop_fell_at_s"] is not None and r["closed_loop_fell_at_s"] > 0.2
+    assert r["open_loop_fell_at_s"] == r["closed_loop_fell_at_s"]  # zero policy: the same run
+    assert main(args + ["--push", "150", "--push-at", "9"]) == 2  # after the 1.6 s simulated
+    assert main(args + ["--push", "-5"]) == 2
 
 
 def test_vault_grip_holds_the_hand_from_first_contact_until_the_com_passes():

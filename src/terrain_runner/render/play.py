@@ -489,6 +489,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="with --feedback: start from the reference start with the harness's start-state "
         "noise drawn with this seed (default: the exact reference start)",
     )
+    p.add_argument(
+        "--push",
+        type=float,
+        metavar="N",
+        help="with --feedback: push the pelvis horizontally with this force (N) for 0.1 s, "
+        "the robustness harness's push, drawn as an arrow; both characters get it",
+    )
+    p.add_argument(
+        "--push-at", type=float, default=1.0, metavar="S", help="push start time (s, default 1)"
+    )
+    p.add_argument(
+        "--push-dir",
+        type=float,
+        default=90.0,
+        metavar="DEG",
+        help="push direction, degrees from the world x axis (default 90: to the left)",
+    )
     p.add_argument("--take", help="which clip of a multi-clip file (LAAS .npz), e.g. sv01")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -701,7 +718,8 @@ def run_feedback(args: argparse.Namespace) -> int:
     start2 = np.repeat(start, 2, axis=0)
     M = [np.stack([np.zeros_like(Mk), Mk]) for Mk in policy.M]
     a_hat = np.stack([np.zeros_like(policy.a_hat), policy.a_hat])
-    ep = loop.simulate(start2, G, M=M, a_hat=a_hat, record_steps=True)
+    push = _push(args, ref, G)
+    ep = loop.simulate(start2, G, M=M, a_hat=a_hat, push=push, record_steps=True)
     q = ep.steps["qpos"]
     q = np.concatenate([np.repeat(start2[:, None, 1 : 1 + model.nq], 1, axis=1), q], axis=1)
     dt = ref.dt
@@ -718,22 +736,34 @@ def run_feedback(args: argparse.Namespace) -> int:
     def say(f):
         return "did not fall" if f is None else f"fell at {f:.2f} s"
 
+    push_note = ""
+    if push is not None:
+        push_note = f", {args.push:g} N push at {args.push_at:g} s toward {args.push_dir:g} deg"
     print(
         f"{skill}: closed loop {say(fell[1])}, open loop {say(fell[0])} "
         f"({G * ref.fragment_duration:.1f} s simulated"
         + (f", noisy start seed {args.noise_seed}" if args.noise_seed is not None else "")
+        + push_note
         + ")",
         file=sys.stderr,
     )
     scene = build_scene_spec(track["config"]["course"], cfg=cfg)
     if args.video:
-        _write_video(args, scene.spec, cfg, closed[idx], opened[idx], times, strip_path)
+        arrows = None
+        if push is not None:
+            arrows = _push_arrows(push, times, closed[idx], opened[idx], dt, args.ghost_offset)
+        _write_video(
+            args, scene.spec, cfg, closed[idx], opened[idx], times, strip_path, arrows=arrows
+        )
     if args.json:
         report = {
             "skill": skill,
             "folder": str(folder),
             "simulated_s": G * ref.fragment_duration,
             "noise_seed": args.noise_seed,
+            "push_n": args.push,
+            "push_at_s": args.push_at if push is not None else None,
+            "push_dir_deg": args.push_dir if push is not None else None,
             "closed_loop_fell_at_s": fell[1],
             "open_loop_fell_at_s": fell[0],
             "video": args.video,
@@ -745,7 +775,47 @@ def run_feedback(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_video(args, scene, cfg, qpos, ghost, times, strip_path) -> None:
+#: Arrow length per newton of push (m/N): a 150 N push is drawn 0.9 m long.
+PUSH_ARROW_M_PER_N = 0.006
+
+
+def _push(args: argparse.Namespace, ref, G: int):
+    """The harness's pelvis push asked for with ``--push``, for both rollouts, or None."""
+    from terrain_runner.feedback.closedloop import Push
+
+    if args.push is None:
+        return None
+    if not args.push > 0:
+        raise InputError("--push", f"must be a positive force in newtons, got {args.push:g}")
+    start = int(round(args.push_at / ref.dt))
+    if not 0 <= start < G * ref.F:
+        raise InputError(
+            "--push-at",
+            f"must be within the {G * ref.F * ref.dt:.1f} s simulated, got {args.push_at:g}",
+        )
+    a = np.radians(args.push_dir)
+    force = args.push * np.array([np.cos(a), np.sin(a)])
+    return Push(start=np.full(2, start), force=np.tile(force, (2, 1)))
+
+
+def _push_arrows(push, times, closed, opened, dt: float, ghost_offset: float):
+    """Per frame, the arrows of the push: into each pelvis while the force is on."""
+    from terrain_runner.render.video import Arrow
+
+    t0, t1 = push.start[0] * dt, (push.start[0] + push.steps) * dt
+    out = []
+    for i, t in enumerate(times):
+        if not t0 <= t < t1:
+            out.append(())
+            continue
+        v = np.array([*push.force[0], 0.0]) * PUSH_ARROW_M_PER_N
+        main = closed[i, :3] - v
+        ghost = opened[i, :3] + np.array([0.0, ghost_offset, 0.0]) - v
+        out.append((Arrow(tuple(main), tuple(v), width=0.04), Arrow(tuple(ghost), tuple(v), width=0.04)))
+    return out
+
+
+def _write_video(args, scene, cfg, qpos, ghost, times, strip_path, *, arrows=None) -> None:
     from tqdm import tqdm
 
     from terrain_runner.render.video import (
@@ -781,7 +851,12 @@ def _write_video(args, scene, cfg, qpos, ghost, times, strip_path) -> None:
                 file=sys.stderr,
                 dynamic_ncols=True,
             ):
-                frame = r.render(qpos[i], ghost_qpos=None if ghost is None else ghost[i], dt=dt)
+                frame = r.render(
+                    qpos[i],
+                    ghost_qpos=None if ghost is None else ghost[i],
+                    dt=dt,
+                    arrows=() if arrows is None else arrows[i],
+                )
                 video.append(frame)
                 if i in keep:
                     tiles.append(frame)
