@@ -67,6 +67,16 @@ def test_blow_up_is_a_failure_of_that_rollout_only(model, inputs):
     np.testing.assert_array_equal(res.end_state[[0, 1, 3]], good.end_state[[0, 1, 3]])
 
 
+def test_one_step_rollouts_report_a_blow_up_too(model, inputs):
+    """A one-step call (a policy acting every step) fails only the bad rollout, and raises nothing."""
+    states, ctrl = inputs
+    bad = states.copy()
+    bad[1, 1 + model.nq] = np.nan
+    res = BatchRollout(model, nthread=1).rollout(bad, ctrl[:, :1])
+    assert res.failed.tolist() == [False, True, False, False, False]
+    assert res.fail_step[1] == 0 and (res.fail_step[[0, 2, 3, 4]] == -1).all()
+
+
 def test_contact_sensors_report_feet_on_floor(model):
     s = make_state(model, model.qpos0)
     res = BatchRollout(model, nthread=1).rollout(s, np.tile(pd_targets(model.qpos0), (1, 50, 1)))

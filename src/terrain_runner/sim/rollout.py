@@ -197,6 +197,8 @@ class BatchRollout:
 
 def _first_repeat(qpos: np.ndarray) -> np.ndarray:
     """Per simulation, the first step after which the records stop changing."""
+    if qpos.shape[1] < 2:  # one step: nothing to compare
+        return np.zeros(len(qpos), int)
     same = (qpos[:, 1:] == qpos[:, :-1]).all(axis=-1)
     # index of the first step of the trailing run of identical records
     trailing = np.flip(np.cumprod(np.flip(same, axis=1), axis=1), axis=1).astype(bool)
