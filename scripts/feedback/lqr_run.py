@@ -10,7 +10,7 @@ adds rollouts under the current gains and refits (local models on the
 closed-loop state distribution). Prints open-loop and LQR survival over
 20 cycles from the harness's noisy starts, scaled by NOISE.
 
-Usage: python scripts/feedback/lqr_run.py C R ITERS NOISE [EXTRA_ACTIONS]
+Usage: [REF=cycle.npz] python scripts/feedback/lqr_run.py C R ITERS NOISE [EXTRA_ACTIONS]
   e.g. python scripts/feedback/lqr_run.py 50 10 3 1.0 stance_knee,stance_ankle
 """
 import sys, time
@@ -27,6 +27,10 @@ folder = Path("skills/run")
 NS = float(sys.argv[4]) if len(sys.argv) > 4 else 1.0
 c = int(sys.argv[1]); rr = float(sys.argv[2]); iters = int(sys.argv[3]) if len(sys.argv) > 3 else 4
 skill, track, model, ref, setup = load_setup(folder)
+import os, dataclasses
+if os.environ.get("REF"):  # a reference cycle of its own: an npz with ctrl (K, F, nu) and states
+    with np.load(os.environ["REF"], allow_pickle=False) as z:
+        ref = dataclasses.replace(ref, ctrl=z["ctrl"], states=z["states"])
 S = setup.structure
 import dataclasses as _dc
 EXTRA = tuple(a for a in (sys.argv[5].split(",") if len(sys.argv) > 5 else []) if a)
