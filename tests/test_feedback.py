@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -410,3 +411,30 @@ def test_dagger_labels_the_fragment_starts_the_policy_visits():
     assert 0 < r["states_labelled"] <= cfg.starts * ref.K
     assert 0.0 <= r["success_before"] <= 1.0
     assert len(policy.M) == ref.K
+
+
+def test_distill_resumes_its_labels_and_more_rounds_equal_a_fresh_run(tmp_path):
+    """Asking for more DAgger rounds runs only the new ones; the result is the fresh run's."""
+    from pathlib import Path
+
+    from terrain_runner.feedback.distill import DistillConfig, distill
+    from terrain_runner.feedback.train import load_setup, make_loop
+
+    _, _, model, ref, setup = load_setup(Path(REPO / "skills" / "jump"))
+    loop = make_loop("jump", model, ref, setup, nthread=1)
+    ck = tmp_path / "distill_checkpoint.npz"
+    one = DistillConfig(starts=5, samples=4, lookahead=1, dagger_rounds=1, seed=2)
+    two = dataclasses.replace(one, dagger_rounds=2)
+    _, s1 = distill(loop, ref.start_state, one, checkpoint=ck)
+    assert s1["resumed_rounds"] is None and ck.is_file()
+    p2, s2 = distill(loop, ref.start_state, two, checkpoint=ck)
+    assert s2["resumed_rounds"] == 1 and len(s2["dagger"]) == 2
+    assert s2["core_seconds"] > s1["core_seconds"]  # compute adds up over the resumes
+    fresh, sf = distill(loop, ref.start_state, two)
+    assert sf["labels"] == s2["labels"] > s1["labels"]
+    for a, b in zip(fresh.M, p2.M, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    np.testing.assert_allclose(fresh.a_hat, p2.a_hat, atol=1e-12)
+    # other label settings: the checkpoint is not theirs, so it is not resumed
+    _, s3 = distill(loop, ref.start_state, dataclasses.replace(two, samples=5), checkpoint=ck)
+    assert s3["resumed_rounds"] is None

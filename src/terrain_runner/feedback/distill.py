@@ -88,16 +88,158 @@ def deviations(loop: ClosedLoop, states: np.ndarray, k: int) -> np.ndarray:
     return x
 
 
+#: The labels checkpoint of distillation, beside the skill's other artifacts.
+CHECKPOINT = "distill_checkpoint.npz"
+CHECKPOINT_VERSION = 1
+#: Settings that change the labels: a checkpoint made with other values is not resumed.
+_LABEL_KEYS = ("starts", "samples", "lookahead", "cycles", "dagger_cycles", "fall_cost", "seed")
+
+
+def _label_settings(cfg: DistillConfig) -> dict:
+    return {k: getattr(cfg, k) for k in _LABEL_KEYS}
+
+
+def save_checkpoint(path, data_x, data_y, data_k, meta: dict) -> None:
+    """The labels so far (one block per pass: the first, then each DAgger round) and their stats."""
+    import json
+
+    tmp = str(path) + ".tmp.npz"
+    np.savez(
+        tmp,
+        x=np.concatenate(data_x),
+        y=np.concatenate(data_y),
+        k=np.concatenate(data_k),
+        block=np.concatenate([np.full(len(b), i) for i, b in enumerate(data_k)]),
+        meta=np.array(json.dumps({"version": CHECKPOINT_VERSION, **meta})),
+    )
+    import os
+
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path, cfg: DistillConfig):
+    """``(data_x, data_y, data_k, meta)`` from a checkpoint made with the same label settings, or None."""
+    import json
+    from pathlib import Path
+
+    if path is None or not Path(path).is_file():
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        if meta.get("version") != CHECKPOINT_VERSION or meta.get("settings") != _label_settings(cfg):
+            return None
+        block = z["block"]
+        nb = int(block.max()) + 1 if len(block) else 0
+        parts = [(z["x"][block == i], z["y"][block == i], z["k"][block == i]) for i in range(nb)]
+    return [p[0] for p in parts], [p[1] for p in parts], [p[2] for p in parts], meta
+
+
 def distill(
-    loop: ClosedLoop, start_state: np.ndarray, cfg: DistillConfig, *, task=None, progress=None
+    loop: ClosedLoop,
+    start_state: np.ndarray,
+    cfg: DistillConfig,
+    *,
+    task=None,
+    progress=None,
+    checkpoint=None,
 ) -> tuple[FeedbackPolicy, dict]:
     """Sampling control from noisy starts, then one regression per fragment.
 
     ``loop`` must run its reference with one phase per fragment (see
     :func:`time_varying`); ``task`` (a clearing skill's check) picks the
     trials to imitate, else every trial that did not fall.
+
+    With ``checkpoint`` (a path), the labels are saved after the first pass
+    and after every DAgger round, and a checkpoint made with the same label
+    settings is resumed: asking for more ``dagger_rounds`` runs only the new
+    ones. ``progress(done, total)`` is called once a fragment.
     """
     t0 = time.process_time()
+    steps0 = loop.steps_simulated
+    ref, s = loop.ref, loop.structure
+    B, N = cfg.starts, cfg.samples
+    G = ref.K * (cfg.cycles if ref.cyclic else 1)
+    Gd = ref.K * (cfg.dagger_cycles if ref.cyclic else 1)
+    resumed = load_checkpoint(checkpoint, cfg)
+    if resumed is None:
+        done_rounds = 0
+    else:
+        data_x, data_y, data_k, meta = resumed
+        done_rounds = min(len(meta["dagger"]), cfg.dagger_rounds)
+        # a checkpoint with more rounds than asked for: keep only the rounds asked for
+        data_x, data_y, data_k = data_x[: 1 + done_rounds], data_y[: 1 + done_rounds], data_k[: 1 + done_rounds]
+    total = (G if resumed is None else 0) + (cfg.dagger_rounds - done_rounds) * Gd
+    tick = _ticker(progress, total)
+    if resumed is None:
+        first = _first_pass(loop, start_state, cfg, task, tick)
+        data_x, data_y, data_k = [first.pop("x")], [first.pop("y")], [first.pop("k")]
+        meta = {
+            "settings": _label_settings(cfg),
+            **first,
+            "dagger": [],
+            "core_seconds": 0.0,
+            "sim_steps": 0,
+        }
+    rounds = meta["dagger"][:done_rounds]
+    prior_core, prior_steps = meta["core_seconds"], meta["sim_steps"]
+
+    def save():
+        if checkpoint is not None:
+            meta.update(
+                dagger=rounds,
+                core_seconds=prior_core + time.process_time() - t0,
+                sim_steps=prior_steps + loop.steps_simulated - steps0,
+            )
+            save_checkpoint(checkpoint, data_x, data_y, data_k, meta)
+
+    if resumed is None:
+        save()
+    Ms, As = _fit(data_x, data_y, data_k, ref.K, cfg.ridge)
+    for r in range(done_rounds, cfg.dagger_rounds):
+        policy = FeedbackPolicy(s, tuple(Ms), np.array(As))
+        x, y, k, info = _dagger_round(loop, start_state, cfg, policy, r, task, tick)
+        data_x.append(x)
+        data_y.append(y)
+        data_k.append(k)
+        rounds.append(info)
+        Ms, As = _fit(data_x, data_y, data_k, ref.K, cfg.ridge)
+        save()
+    policy = FeedbackPolicy(s, tuple(Ms), np.array(As))
+    stats = {
+        "sampled_control_success": meta["sampled_control_success"],
+        "trials_imitated": meta["trials_imitated"],
+        "labels": int(sum(len(k) for k in data_k)),
+        "core_seconds": prior_core + time.process_time() - t0,
+        "sim_steps": int(prior_steps + loop.steps_simulated - steps0),
+        "resumed_rounds": done_rounds if resumed is not None else None,
+        "dagger": rounds,
+    }
+    return policy, stats
+
+
+def _ticker(progress, total: int):
+    count = [0]
+
+    def tick():
+        count[0] += 1
+        if progress:
+            progress(count[0], total)
+
+    return tick
+
+
+def _sample_best(loop, states, g: int, A: np.ndarray, cfg: DistillConfig, horizon: int):
+    """Per state, the action of ``A`` ``(n, N, m)`` with the lowest score over ``horizon`` fragments."""
+    n, N, m = A.shape
+    e = loop.simulate(
+        np.repeat(states, N, 0), 1 + horizon, start_fragment=g, first_action=A.reshape(-1, m)
+    )
+    c = (e.deviation + cfg.fall_cost * (e.fall_step >= 0)).reshape(n, N)
+    return A[np.arange(n), c.argmin(1)]
+
+
+def _first_pass(loop, start_state, cfg: DistillConfig, task, tick) -> dict:
+    """Sampling control from ``starts`` noisy starts; the labels of the trials it carries through."""
     ref, s = loop.ref, loop.structure
     rng = np.random.default_rng([cfg.seed, 1])
     B, N = cfg.starts, cfg.samples
@@ -106,54 +248,53 @@ def distill(
     X = np.zeros((B, G, s.n(0)))
     Y = np.zeros((B, G, s.m))
     state = start.copy()
-    alive = np.ones(B, bool)
     for g in range(G):
         k = g % ref.K
         X[:, g] = deviations(loop, state, k)
         L = min(cfg.lookahead, G - 1 - g) if ref.cyclic else min(cfg.lookahead, ref.K - 1 - k)
         A = rng.uniform(-s.action_limit, s.action_limit, (B, N, s.m))
         A[:, 0] = 0.0
-        e = loop.simulate(
-            np.repeat(state, N, 0), 1 + L, start_fragment=g, first_action=A.reshape(-1, s.m)
-        )
-        c = (e.deviation + cfg.fall_cost * (e.fall_step >= 0)).reshape(B, N)
-        Y[:, g] = A[np.arange(B), c.argmin(1)]
+        Y[:, g] = _sample_best(loop, state, g, A, cfg, L)
         e1 = loop.simulate(state, 1, start_fragment=g, first_action=Y[:, g], record_states=True)
         nxt = e1.states[:, -1]
-        alive &= ~np.isnan(nxt).any(axis=1)
         state = np.where(np.isnan(nxt), state, nxt)
-        if progress:
-            progress(g, G)
+        tick()
     ep = loop.simulate(start, G, first_action=Y, record_steps=task is not None)
-    if task is not None:
-        good, _ = task.check(ep)
-    else:
-        good = ep.survived
+    good = task.check(ep)[0] if task is not None else ep.survived
     # the data: (state deviation, chosen action, reference fragment)
     gi = np.tile(np.arange(G), int(good.sum()))
-    data_x = [X[good].reshape(-1, s.n(0))]
-    data_y = [Y[good].reshape(-1, s.m)]
-    data_k = [gi % ref.K]
-    Ms, As = _fit(data_x, data_y, data_k, ref.K, cfg.ridge)
-    rounds = []
-    for r in range(cfg.dagger_rounds):
-        policy = FeedbackPolicy(s, tuple(Ms), np.array(As))
-        st0 = perturb_states(loop.model, start_state, B, np.random.default_rng([cfg.seed, 3, r]))
-        Gd = ref.K * (cfg.dagger_cycles if ref.cyclic else 1)
-        ep = loop.simulate(
-            st0,
-            Gd,
-            M=[m[None] for m in policy.M],
-            a_hat=policy.a_hat[None],
-            record_states=True,
-            record_steps=task is not None,
-        )
-        ok = task.check(ep)[0] if task is not None else ep.survived
-        per_frag = ref.F // loop.control_steps
-        S = ep.states[:, : Gd * per_frag : per_frag]  # (B, Gd, nstate) at fragment starts
-        bi, gg = np.nonzero(~np.isnan(S[..., 0]))
-        for g in np.unique(gg):
-            rows = bi[gg == g]
+    return {
+        "x": X[good].reshape(-1, s.n(0)),
+        "y": Y[good].reshape(-1, s.m),
+        "k": gi % ref.K,
+        "sampled_control_success": float(good.mean()),
+        "trials_imitated": int(good.sum()),
+    }
+
+
+def _dagger_round(loop, start_state, cfg: DistillConfig, policy: FeedbackPolicy, r: int, task, tick):
+    """Run ``policy`` from fresh noisy starts; label the fragment starts it visits by sampling."""
+    ref, s = loop.ref, loop.structure
+    B, N = cfg.starts, cfg.samples
+    rng = np.random.default_rng([cfg.seed, 4, r])
+    st0 = perturb_states(loop.model, start_state, B, np.random.default_rng([cfg.seed, 3, r]))
+    Gd = ref.K * (cfg.dagger_cycles if ref.cyclic else 1)
+    ep = loop.simulate(
+        st0,
+        Gd,
+        M=[m[None] for m in policy.M],
+        a_hat=policy.a_hat[None],
+        record_states=True,
+        record_steps=task is not None,
+    )
+    ok = task.check(ep)[0] if task is not None else ep.survived
+    per_frag = ref.F // loop.control_steps
+    S = ep.states[:, : Gd * per_frag : per_frag]  # (B, Gd, nstate) at fragment starts
+    bi, gg = np.nonzero(~np.isnan(S[..., 0]))
+    xs, ys, ks = [], [], []
+    for g in range(Gd):
+        rows = bi[gg == g]
+        if len(rows):
             states = S[rows, g]
             x = deviations(loop, states, g)
             L = min(cfg.lookahead, Gd - 1 - g) if ref.cyclic else min(cfg.lookahead, ref.K - 1 - g)
@@ -161,34 +302,17 @@ def distill(
             A[:, 0] = np.clip(
                 x @ policy.M[g % ref.K].T + policy.a_hat[g % ref.K], -s.action_limit, s.action_limit
             )
-            e = loop.simulate(
-                np.repeat(states, N, 0), 1 + L, start_fragment=g, first_action=A.reshape(-1, s.m)
-            )
-            c = (e.deviation + cfg.fall_cost * (e.fall_step >= 0)).reshape(len(rows), N)
-            data_x.append(x)
-            data_y.append(A[np.arange(len(rows)), c.argmin(1)])
-            data_k.append(np.full(len(rows), g % ref.K))
-        Ms, As = _fit(data_x, data_y, data_k, ref.K, cfg.ridge)
-        rounds.append(
-            {
-                "round": r,
-                "states_labelled": int(len(bi)),
-                "median_fragments_before": float(np.median(ep.survival_steps() / ref.F)),
-                "success_before": float(np.mean(ok)),
-            }
-        )
-        if progress:
-            progress(None, None)
-    policy = FeedbackPolicy(s, tuple(Ms), np.array(As))
-    stats = {
-        "sampled_control_success": float(good.mean()),
-        "trials_imitated": int(good.sum()),
-        "labels": int(good.sum() * G),
-        "core_seconds": time.process_time() - t0,
-        "sim_steps": int(loop.steps_simulated),
-        "dagger": rounds,
+            xs.append(x)
+            ys.append(_sample_best(loop, states, g, A, cfg, L))
+            ks.append(np.full(len(rows), g % ref.K))
+        tick()
+    info = {
+        "round": r,
+        "states_labelled": int(len(bi)),
+        "median_fragments_before": float(np.median(ep.survival_steps() / ref.F)),
+        "success_before": float(np.mean(ok)),
     }
-    return policy, stats
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ks), info
 
 
 def _fit(xs, ys, ks, K: int, ridge: float):

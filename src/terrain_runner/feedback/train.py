@@ -146,7 +146,7 @@ def make_learner(
 
 def run_distill(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args) -> int:
     """``feedback`` with method "distill": sampling control, then a regression per fragment."""
-    from terrain_runner.feedback.distill import DistillConfig, distill
+    from terrain_runner.feedback.distill import CHECKPOINT, DistillConfig, distill
 
     cfg = DistillConfig.from_dict(setup.distill or {})
     loop = make_loop(skill, model, ref, setup, nthread=args.threads)
@@ -155,12 +155,20 @@ def run_distill(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args
         from terrain_runner.feedback.clearing import ClearingTask
 
         task = ClearingTask(skill, loop)
+    checkpoint = folder / CHECKPOINT
+    if args.fresh and checkpoint.exists():
+        checkpoint.unlink()
     bar = None
     if not args.quiet:
         from tqdm import tqdm
 
-        G = ref.K * (cfg.cycles if ref.cyclic else 1)
-        bar = tqdm(total=G, desc=f"distill {skill}", unit="fragment")
+        bar = tqdm(desc=f"distill {skill}", unit="fragment", dynamic_ncols=True)
+
+    def progress(done, total):
+        if bar.total != total:
+            bar.total = total
+        bar.update(done - bar.n)
+
     t_wall = time.perf_counter()
     try:
         policy, stats = distill(
@@ -168,11 +176,8 @@ def run_distill(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args
             ref.start_state,
             cfg,
             task=task,
-            progress=(
-                lambda g, G: bar.update(1) if g is not None else bar.write("DAgger round done")
-            )
-            if bar is not None
-            else None,
+            progress=progress if bar is not None else None,
+            checkpoint=checkpoint,
         )
     except ValueError as e:
         raise InputError(
@@ -201,6 +206,11 @@ def run_distill(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args
         },
     }
     artifact.write_stage(folder, "feedback", entry)
+    if stats["resumed_rounds"] is not None:
+        print(
+            f"resumed from {checkpoint}: its first pass and {stats['resumed_rounds']} "
+            f"DAgger round(s) were reused"
+        )
     print(
         f"{skill}: distilled feedback ({ref.K} fragment laws) from sampling control that "
         f"succeeded from {stats['sampled_control_success']:.0%} of {cfg.starts} noisy starts; "
