@@ -104,12 +104,12 @@ def save_checkpoint(path, data_x, data_y, data_k, meta: dict) -> None:
     import json
 
     tmp = str(path) + ".tmp.npz"
-    np.savez(
+    np.savez_compressed(
         tmp,
-        x=np.concatenate(data_x),
-        y=np.concatenate(data_y),
-        k=np.concatenate(data_k),
-        block=np.concatenate([np.full(len(b), i) for i, b in enumerate(data_k)]),
+        x=np.concatenate(data_x).astype(np.float32),
+        y=np.concatenate(data_y).astype(np.float32),
+        k=np.concatenate(data_k).astype(np.int16),
+        block=np.concatenate([np.full(len(b), i, np.int16) for i, b in enumerate(data_k)]),
         meta=np.array(json.dumps({"version": CHECKPOINT_VERSION, **meta})),
     )
     import os
@@ -172,7 +172,7 @@ def distill(
     tick = _ticker(progress, total)
     if resumed is None:
         first = _first_pass(loop, start_state, cfg, task, tick)
-        data_x, data_y, data_k = [first.pop("x")], [first.pop("y")], [first.pop("k")]
+        data_x, data_y, data_k = [_f32(first.pop("x"))], [_f32(first.pop("y"))], [first.pop("k")]
         meta = {
             "settings": _label_settings(cfg),
             **first,
@@ -198,8 +198,8 @@ def distill(
     for r in range(done_rounds, cfg.dagger_rounds):
         policy = FeedbackPolicy(s, tuple(Ms), np.array(As))
         x, y, k, info = _dagger_round(loop, start_state, cfg, policy, r, task, tick)
-        data_x.append(x)
-        data_y.append(y)
+        data_x.append(_f32(x))
+        data_y.append(_f32(y))
         data_k.append(k)
         rounds.append(info)
         Ms, As = _fit(data_x, data_y, data_k, ref.K, cfg.ridge)
@@ -215,6 +215,11 @@ def distill(
         "dagger": rounds,
     }
     return policy, stats
+
+
+def _f32(a: np.ndarray) -> np.ndarray:
+    """Labels are kept (and checkpointed) in float32, so that a resumed run fits the same numbers."""
+    return np.asarray(a, np.float32)
 
 
 def _ticker(progress, total: int):
@@ -317,7 +322,7 @@ def _dagger_round(loop, start_state, cfg: DistillConfig, policy: FeedbackPolicy,
 
 def _fit(xs, ys, ks, K: int, ridge: float):
     """One ridge regression per reference fragment over all labels so far."""
-    X, Y, Kk = np.concatenate(xs), np.concatenate(ys), np.concatenate(ks)
+    X, Y, Kk = np.concatenate(xs).astype(float), np.concatenate(ys).astype(float), np.concatenate(ks)
     if len(X) == 0:
         raise ValueError("sampling control carried no trial through: nothing to distil")
     Ms, As = [], []
