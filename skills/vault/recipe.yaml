@@ -36,10 +36,14 @@ samcon:
 # sets plus the hands in phase 1, knees and the supporting shoulder as
 # actions; Eq. 10 with the vault's task check. The hand-box joint (grip) is
 # off: this reference was tracked without it, and with it the clean reference
-# itself fails (measured); re-track the vault with it first.
+# itself fails (measured); re-track the vault with it first. One linear law
+# per control fragment distilled from sampling-based control, then 4 DAgger
+# rounds (labels in distill_checkpoint.npz; more rounds resume): 64 % → 73 %
+# from noisy starts (200 trials) against 0.5 % open loop. The sampler itself
+# carries only 66 % of its starts through, which bounds the labels.
 feedback:
   method: distill
-  distill: {starts: 120, samples: 48, lookahead: 2, ridge: 3.0, seed: 0}
+  distill: {starts: 120, samples: 48, lookahead: 2, ridge: 3.0, dagger_rounds: 4, seed: 0}
   control_steps: 10
   grip: false
   learn:
