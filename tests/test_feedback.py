@@ -224,6 +224,7 @@ def test_feedback_cli_trains_and_evaluates(tmp_path, capsys):
     for mode in ("open_loop", "closed_loop"):
         assert 0.0 <= m[mode]["start_noise_success"] <= 1.0
         assert set(m[mode]["push_success"]) == {"50", "100", "150", "200", "300"}
+    _check_interface(m)
     doc = json.loads((folder / "skill.json").read_text())
     assert doc["stages"]["feedback"]["complete"] is True
     assert doc["stages"]["feedback"]["compute"]["core_seconds"] > 0
@@ -392,7 +393,20 @@ def test_distill_fits_one_law_per_fragment_and_runs_in_the_harness(tmp_path):
         main(["evaluate", str(folder), "--stage", "feedback", "--trials", "4", "--json", str(out)])
         == 0
     )
-    assert 0.0 <= json.loads(out.read_text())["closed_loop"]["start_noise_success"] <= 1.0
+    m = json.loads(out.read_text())
+    assert 0.0 <= m["closed_loop"]["start_noise_success"] <= 1.0
+    _check_interface(m)  # a clearing skill is pushed too
+
+
+def _check_interface(m: dict) -> None:
+    """The flat keys the feedback issue's checks read, consistent with the per-mode results."""
+    assert m["success_rate_noise"] == m["closed_loop"]["start_noise_success"]
+    assert m["success_rate_noise_open_loop"] == m["open_loop"]["start_noise_success"]
+    assert m["push_success"] == m["closed_loop"]["push_success"]
+    assert set(m["push_success"]) == {"50", "100", "150", "200", "300"}
+    assert all(0.0 <= v <= 1.0 for v in m["push_success"].values())
+    assert m["push_force_50pct_n"] == m["closed_loop"]["push_50pct_force_n"]
+    assert m["core_seconds"] > 0
 
 
 def test_dagger_labels_the_fragment_starts_the_policy_visits():

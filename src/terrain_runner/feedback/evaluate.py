@@ -6,7 +6,8 @@ condition is run open loop (M = 0, the tracked reference alone) and closed loop:
 
 - start-state noise: joint angles σ = 0.05 rad per axis, root velocity σ = 0.2 m/s;
 - pushes: a horizontal force on the pelvis for 0.1 s, in a random direction,
-  starting at a random time in cycles 2–4, at 50, 100, 150, 200 and 300 N.
+  starting at a random time in cycles 2–4 (a clearing skill: anywhere in its
+  clip), at 50, 100, 150, 200 and 300 N, from the clean start.
 
 The force at which closed-loop success falls to 50 % is interpolated between
 the measured forces.
@@ -64,10 +65,40 @@ def half_force(forces, rates) -> float | None:
     return None
 
 
+def _pushes(rng, trials: int, lo: int, hi: int) -> dict:
+    """Per force, a :class:`Push` of the harness for each trial: random direction, start in [lo, hi)."""
+    out = {}
+    for f in PUSH_FORCES:
+        ang = rng.uniform(0, 2 * np.pi, trials)
+        start = rng.integers(lo, hi, trials)
+        out[f] = Push(start=start, force=f * np.stack([np.cos(ang), np.sin(ang)], 1))
+    return out
+
+
+def _push_summary(res: dict, rates: list[float]) -> None:
+    res["push_success"] = {f"{f:.0f}": r for f, r in zip(PUSH_FORCES, rates, strict=True)}
+    res["push_50pct_force_n"] = half_force(PUSH_FORCES, rates)
+
+
+def _interface(out: dict) -> dict:
+    """The flat keys the feedback issue's checks read, from the closed- and open-loop results."""
+    closed, opened = out["closed_loop"], out["open_loop"]
+    out["success_rate_noise"] = closed["start_noise_success"]
+    out["success_rate_noise_open_loop"] = opened["start_noise_success"]
+    out["push_success"] = closed["push_success"]
+    out["push_success_open_loop"] = opened["push_success"]
+    out["push_force_50pct_n"] = closed["push_50pct_force_n"]
+    return out
+
+
 def clearing_metrics(
     folder, *, trials: int = 200, seed: int = 0, progress=None, noise_scale: float = 1.0
 ) -> dict:
-    """Start-noise success of a clearing skill, open loop and closed loop (task check + posture)."""
+    """A clearing skill's harness, open loop and closed loop (task check + posture).
+
+    Start-state noise, and pushes from the clean start at a random time of the
+    clip (the push ends before the clip does).
+    """
     from terrain_runner.feedback.clearing import ClearingTask
 
     skill, _track, model, ref, setup = load_setup(folder)
@@ -76,6 +107,8 @@ def clearing_metrics(
     task = ClearingTask(skill, loop)
     rng = np.random.default_rng(seed)
     noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
+    clean = np.repeat(ref.start_state[None], trials, axis=0)
+    pushes = _pushes(rng, trials, 0, ref.K * ref.F - Push.steps)
     out: dict = {
         "skill": skill,
         "stage": "feedback",
@@ -87,14 +120,22 @@ def clearing_metrics(
     for mode, M, a_hat in _modes(policy):
         ep = loop.simulate(noisy, ref.K, M=M, a_hat=a_hat, record_steps=True)
         ok, details = task.check(ep)
-        out[mode] = {
+        res = {
             "start_noise_success": float(ok.mean()),
             "criteria": {k: float(np.mean(v)) for k, v in details.items()},
         }
         if progress:
             progress(f"{mode}: start noise {ok.mean():.1%}")
+        rates = []
+        for f in PUSH_FORCES:
+            ep = loop.simulate(clean, ref.K, M=M, a_hat=a_hat, push=pushes[f], record_steps=True)
+            rates.append(float(task.check(ep)[0].mean()))
+            if progress:
+                progress(f"{mode}: push {f:.0f} N {rates[-1]:.1%}")
+        _push_summary(res, rates)
+        out[mode] = res
     out["core_seconds_eval"] = time.process_time() - t0
-    return out
+    return _interface(out)
 
 
 def feedback_metrics(
@@ -113,11 +154,7 @@ def feedback_metrics(
     rng = np.random.default_rng(seed)
     noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
     clean = np.repeat(ref.start_state[None], trials, axis=0)
-    pushes = {}
-    for f in PUSH_FORCES:
-        ang = rng.uniform(0, 2 * np.pi, trials)
-        start = rng.integers(cycle_steps, 4 * cycle_steps, trials)
-        pushes[f] = Push(start=start, force=f * np.stack([np.cos(ang), np.sin(ang)], 1))
+    pushes = _pushes(rng, trials, cycle_steps, 4 * cycle_steps)
     out: dict = {
         "skill": skill,
         "stage": "feedback",
@@ -142,8 +179,7 @@ def feedback_metrics(
             rates.append(float(ep.survived.mean()))
             if progress:
                 progress(f"{mode}: push {f:.0f} N {rates[-1]:.1%}")
-        res["push_success"] = {f"{f:.0f}": r for f, r in zip(PUSH_FORCES, rates, strict=True)}
-        res["push_50pct_force_n"] = half_force(PUSH_FORCES, rates)
+        _push_summary(res, rates)
         out[mode] = res
     out["core_seconds_eval"] = time.process_time() - t0
-    return out
+    return _interface(out)

@@ -240,15 +240,18 @@ def run_feedback(args: argparse.Namespace) -> int:
         artifact.write_stage(folder, "feedback", {**entry, "metrics": metrics})
     for mode in ("open_loop", "closed_loop"):
         r = metrics[mode]
-        if "push_success" not in r:
+        if "criteria" in r:  # a clearing skill: its task criteria
             crit = ", ".join(f"{k} {v:.0%}" for k, v in r["criteria"].items())
-            print(f"{mode:12s} start noise {r['start_noise_success']:.1%} ({crit})")
-            continue
+            noise = f"start noise {r['start_noise_success']:.1%} ({crit})"
+        else:
+            noise = (
+                f"start noise {r['start_noise_success']:.1%} "
+                f"(median {r['start_noise_median_cycles']:.1f} cycles)"
+            )
         pushes = ", ".join(f"{f} N {v:.0%}" for f, v in r["push_success"].items())
         half = r["push_50pct_force_n"]
         print(
-            f"{mode:12s} start noise {r['start_noise_success']:.1%} "
-            f"(median {r['start_noise_median_cycles']:.1f} cycles); pushes: {pushes}; "
+            f"{mode:12s} {noise}; pushes: {pushes}; "
             f"50% at {'> 300' if half is None else f'{half:.0f}'} N"
         )
     if args.json:
