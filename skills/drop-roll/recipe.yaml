@@ -48,12 +48,13 @@ samcon:
 # rollout (lift-off; both feet down; CoM past the kneeling leg; standing up),
 # the run's sets with both feet in phases 2 and 3; Eq. 10 with the task check
 # (only the feet touch the ground at the end, upright). One linear law per
-# control fragment distilled from sampling-based control, then 4 DAgger rounds
-# (the policy's own states labelled by the sampler): 22 % → 42 % from noisy
+# control fragment distilled from sampling-based control, then 8 DAgger rounds
+# (the policy's own states labelled by the sampler; labels in
+# distill_checkpoint.npz, so more rounds resume): 22 % → 38.5 % from noisy
 # starts (200 trials), against 1.5 % open loop.
 feedback:
   method: distill
-  distill: {starts: 80, samples: 32, lookahead: 2, ridge: 3.0, dagger_rounds: 4, seed: 0}
+  distill: {starts: 80, samples: 32, lookahead: 2, ridge: 3.0, dagger_rounds: 8, seed: 0}
   control_steps: 50
   learn:
     stages: [1]
