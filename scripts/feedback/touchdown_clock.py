@@ -9,6 +9,7 @@ harness's noisy starts scaled by NOISE (0: the clean start).
 Usage: python scripts/feedback/touchdown_clock.py C WINDOW NOISE
   e.g. python scripts/feedback/touchdown_clock.py 10 75 1.0
 """
+
 import sys, time
 import numpy as np
 from pathlib import Path
@@ -26,14 +27,14 @@ T = K * F
 u_flat = ref.ctrl.reshape(T, -1)
 arr = artifact.load_tracking(folder)
 i0 = int(track["metrics"]["cycle_start_fragment"])
-con = arr["sim_contacts"][i0 * F: i0 * F + T + 1]  # one step behind
+con = arr["sim_contacts"][i0 * F : i0 * F + T + 1]  # one step behind
 feet = [skeleton.BODY_NAMES.index(b) for b in ("right_foot", "left_foot")]
 # reference touch-down step per foot (first contact after a gap)
 TD = []
 for fi in feet:
     c = con[:, fi].astype(bool)
-    cc2 = np.concatenate([c[1:T+1]] * 2)
-    starts = [t for t in range(T, 2 * T) if cc2[t] and not cc2[t - 50:t].any()]
+    cc2 = np.concatenate([c[1 : T + 1]] * 2)
+    starts = [t for t in range(T, 2 * T) if cc2[t] and not cc2[t - 50 : t].any()]
     starts = [(t % T) + 1 for t in starts]
     TD.append(starts)
 print("ref touch-downs", TD, "contacts at 0", con[0, feet])
@@ -86,4 +87,6 @@ for resync in (False, True):
         tau[ids] = newtau
         state[ids] = res.end_state
     surv = np.where(fall < 0, 20 * T, fall) / T
-    print(f"resync={resync} c={c} win={window}: success {np.mean(fall<0):.3f} median cycles {np.median(surv):.2f} mean {surv.mean():.2f} resyncs {nres} ({time.time()-t0:.0f}s)")
+    print(
+        f"resync={resync} c={c} win={window}: success {np.mean(fall < 0):.3f} median cycles {np.median(surv):.2f} mean {surv.mean():.2f} resyncs {nres} ({time.time() - t0:.0f}s)"
+    )

@@ -22,8 +22,11 @@ learned by CMA-ES, reached 5 %.
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -101,8 +104,6 @@ def _label_settings(cfg: DistillConfig) -> dict:
 
 def save_checkpoint(path, data_x, data_y, data_k, meta: dict) -> None:
     """The labels so far (one block per pass: the first, then each DAgger round) and their stats."""
-    import json
-
     tmp = str(path) + ".tmp.npz"
     np.savez_compressed(
         tmp,
@@ -112,21 +113,18 @@ def save_checkpoint(path, data_x, data_y, data_k, meta: dict) -> None:
         block=np.concatenate([np.full(len(b), i, np.int16) for i, b in enumerate(data_k)]),
         meta=np.array(json.dumps({"version": CHECKPOINT_VERSION, **meta})),
     )
-    import os
-
-    os.replace(tmp, path)
+    os.replace(tmp, path)  # a kill mid-write leaves the last checkpoint whole
 
 
 def load_checkpoint(path, cfg: DistillConfig):
     """``(data_x, data_y, data_k, meta)`` from a checkpoint made with the same label settings, or None."""
-    import json
-    from pathlib import Path
-
     if path is None or not Path(path).is_file():
         return None
     with np.load(path, allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
-        if meta.get("version") != CHECKPOINT_VERSION or meta.get("settings") != _label_settings(cfg):
+        if meta.get("version") != CHECKPOINT_VERSION or meta.get("settings") != _label_settings(
+            cfg
+        ):
             return None
         block = z["block"]
         nb = int(block.max()) + 1 if len(block) else 0
@@ -157,7 +155,6 @@ def distill(
     t0 = time.process_time()
     steps0 = loop.steps_simulated
     ref, s = loop.ref, loop.structure
-    B, N = cfg.starts, cfg.samples
     G = ref.K * (cfg.cycles if ref.cyclic else 1)
     Gd = ref.K * (cfg.dagger_cycles if ref.cyclic else 1)
     resumed = load_checkpoint(checkpoint, cfg)
@@ -167,7 +164,11 @@ def distill(
         data_x, data_y, data_k, meta = resumed
         done_rounds = min(len(meta["dagger"]), cfg.dagger_rounds)
         # a checkpoint with more rounds than asked for: keep only the rounds asked for
-        data_x, data_y, data_k = data_x[: 1 + done_rounds], data_y[: 1 + done_rounds], data_k[: 1 + done_rounds]
+        data_x, data_y, data_k = (
+            data_x[: 1 + done_rounds],
+            data_y[: 1 + done_rounds],
+            data_k[: 1 + done_rounds],
+        )
     total = (G if resumed is None else 0) + (cfg.dagger_rounds - done_rounds) * Gd
     tick = _ticker(progress, total)
     if resumed is None:
@@ -277,7 +278,9 @@ def _first_pass(loop, start_state, cfg: DistillConfig, task, tick) -> dict:
     }
 
 
-def _dagger_round(loop, start_state, cfg: DistillConfig, policy: FeedbackPolicy, r: int, task, tick):
+def _dagger_round(
+    loop, start_state, cfg: DistillConfig, policy: FeedbackPolicy, r: int, task, tick
+):
     """Run ``policy`` from fresh noisy starts; label the fragment starts it visits by sampling."""
     ref, s = loop.ref, loop.structure
     B, N = cfg.starts, cfg.samples
@@ -322,7 +325,11 @@ def _dagger_round(loop, start_state, cfg: DistillConfig, policy: FeedbackPolicy,
 
 def _fit(xs, ys, ks, K: int, ridge: float):
     """One ridge regression per reference fragment over all labels so far."""
-    X, Y, Kk = np.concatenate(xs).astype(float), np.concatenate(ys).astype(float), np.concatenate(ks)
+    X, Y, Kk = (
+        np.concatenate(xs).astype(float),
+        np.concatenate(ys).astype(float),
+        np.concatenate(ks),
+    )
     if len(X) == 0:
         raise ValueError("sampling control carried no trial through: nothing to distil")
     Ms, As = [], []

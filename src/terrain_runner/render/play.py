@@ -811,7 +811,9 @@ def _push_arrows(push, times, closed, opened, dt: float, ghost_offset: float):
         v = np.array([*push.force[0], 0.0]) * PUSH_ARROW_M_PER_N
         main = closed[i, :3] - v
         ghost = opened[i, :3] + np.array([0.0, ghost_offset, 0.0]) - v
-        out.append((Arrow(tuple(main), tuple(v), width=0.04), Arrow(tuple(ghost), tuple(v), width=0.04)))
+        out.append(
+            (Arrow(tuple(main), tuple(v), width=0.04), Arrow(tuple(ghost), tuple(v), width=0.04))
+        )
     return out
 
 
