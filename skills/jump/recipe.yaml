@@ -27,14 +27,14 @@ samcon:
 # Feedback (terrain-runner feedback jump): the run's sets plus the swing foot
 # relative to the root (§3), acting at fragment starts. One linear law per
 # control fragment, distilled from sampling-based control (feedback/distill.py),
-# then 9 DAgger rounds (the policy's own states labelled by the sampler; the
-# labels are in distill_checkpoint.npz, so more rounds resume): 75 % → 94 %
+# then 12 DAgger rounds (the policy's own states labelled by the sampler; the
+# labels are in distill_checkpoint.npz, so more rounds resume): 75 % → 96 %
 # from noisy starts (200 trials) against 3.5 % open loop. One law for the
 # whole jump, learned by CMA-ES (method: cma, the settings in learn), reached 5 %.
 feedback:
   control_steps: 50
   method: distill
-  distill: {starts: 160, samples: 48, lookahead: 2, ridge: 3.0, dagger_rounds: 9, seed: 0}
+  distill: {starts: 160, samples: 48, lookahead: 2, ridge: 3.0, dagger_rounds: 12, seed: 0}
   learn:
     stages: [1]
     full_generations: 80
