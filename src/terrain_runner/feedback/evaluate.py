@@ -91,92 +91,57 @@ def _interface(out: dict) -> dict:
     return out
 
 
-def clearing_metrics(
-    folder, *, trials: int = 200, seed: int = 0, progress=None, noise_scale: float = 1.0
-) -> dict:
-    """A clearing skill's harness, open loop and closed loop (task check + posture).
-
-    Start-state noise, and pushes from the clean start at a random time of the
-    clip (the push ends before the clip does).
-    """
-    from terrain_runner.feedback.clearing import ClearingTask
-
-    skill, _track, model, ref, setup = load_setup(folder)
-    policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
-    loop = make_loop(skill, model, ref, setup)
-    task = ClearingTask(skill, loop)
-    rng = np.random.default_rng(seed)
-    noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
-    clean = np.repeat(ref.start_state[None], trials, axis=0)
-    pushes = _pushes(rng, trials, 0, ref.K * ref.F - Push.steps)
-    out: dict = {
-        "skill": skill,
-        "stage": "feedback",
-        "trials": trials,
-        "seed": seed,
-        "noise_scale": noise_scale,
-    }
-    t0 = time.process_time()
-    for mode, M, a_hat in _modes(policy):
-        ep = loop.simulate(noisy, ref.K, M=M, a_hat=a_hat, record_steps=True)
-        ok, details = task.check(ep)
-        res = {
-            "start_noise_success": float(ok.mean()),
-            "criteria": {k: float(np.mean(v)) for k, v in details.items()},
-        }
-        if progress:
-            progress(f"{mode}: start noise {ok.mean():.1%}")
-        rates = []
-        for f in PUSH_FORCES:
-            ep = loop.simulate(clean, ref.K, M=M, a_hat=a_hat, push=pushes[f], record_steps=True)
-            rates.append(float(task.check(ep)[0].mean()))
-            if progress:
-                progress(f"{mode}: push {f:.0f} N {rates[-1]:.1%}")
-        _push_summary(res, rates)
-        out[mode] = res
-    out["core_seconds_eval"] = time.process_time() - t0
-    return _interface(out)
-
-
 def feedback_metrics(
     folder, *, trials: int = 200, seed: int = 0, progress=None, noise_scale: float = 1.0
 ) -> dict:
-    """The harness; ``noise_scale`` scales the start noise (1: the issue's σ)."""
+    """The harness; ``noise_scale`` scales the start noise (1: the issue's σ).
+
+    The run succeeds by surviving 20 cycles, pushed in cycles 2-4; a clearing
+    skill by its task check (with posture), pushed at a random time of its
+    clip (the push ends before the clip does).
+    """
     skill, _track, model, ref, setup = load_setup(folder)
-    if skill != "run":
-        return clearing_metrics(
-            folder, trials=trials, seed=seed, progress=progress, noise_scale=noise_scale
-        )
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = make_loop(skill, model, ref, setup)
-    G = RUN_CYCLES * ref.K
     cycle_steps = ref.K * ref.F
+    if ref.cyclic:
+        G, window, task = RUN_CYCLES * ref.K, (cycle_steps, 4 * cycle_steps), None
+    else:
+        from terrain_runner.feedback.clearing import ClearingTask
+
+        G, window, task = ref.K, (0, cycle_steps - Push.steps), ClearingTask(skill, loop)
+
+    def simulate(starts, M, a_hat, push=None):
+        """The episode and each trial's success."""
+        ep = loop.simulate(starts, G, M=M, a_hat=a_hat, push=push, record_steps=task is not None)
+        return ep, (ep.survived if task is None else task.check(ep)[0])
+
     rng = np.random.default_rng(seed)
     noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
     clean = np.repeat(ref.start_state[None], trials, axis=0)
-    pushes = _pushes(rng, trials, cycle_steps, 4 * cycle_steps)
+    pushes = _pushes(rng, trials, *window)
     out: dict = {
         "skill": skill,
         "stage": "feedback",
         "trials": trials,
         "seed": seed,
         "noise_scale": noise_scale,
-        "cycles_goal": RUN_CYCLES,
     }
+    if task is None:
+        out["cycles_goal"] = RUN_CYCLES
     t0 = time.process_time()
     for mode, M, a_hat in _modes(policy):
-        ep = loop.simulate(noisy, G, M=M, a_hat=a_hat)
-        cycles = ep.survival_steps() / cycle_steps
-        res = {
-            "start_noise_success": float(ep.survived.mean()),
-            "start_noise_median_cycles": float(np.median(cycles)),
-        }
+        ep, ok = simulate(noisy, M, a_hat)
+        res = {"start_noise_success": float(ok.mean())}
+        if task is None:
+            res["start_noise_median_cycles"] = float(np.median(ep.survival_steps() / cycle_steps))
+        else:
+            res["criteria"] = {k: float(np.mean(v)) for k, v in task.check(ep)[1].items()}
         if progress:
             progress(f"{mode}: start noise {res['start_noise_success']:.1%}")
         rates = []
         for f in PUSH_FORCES:
-            ep = loop.simulate(clean, G, M=M, a_hat=a_hat, push=pushes[f])
-            rates.append(float(ep.survived.mean()))
+            rates.append(float(simulate(clean, M, a_hat, pushes[f])[1].mean()))
             if progress:
                 progress(f"{mode}: push {f:.0f} N {rates[-1]:.1%}")
         _push_summary(res, rates)
