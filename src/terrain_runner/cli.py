@@ -35,6 +35,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "terrain_runner.feedback.train",
         "CMA-ES: learn a skill's reduced-order linear feedback around its reference",
     ),
+    "parameterize": (
+        "terrain_runner.parameterize.train",
+        "continuation: turn a skill's controller into a family over its parameter (height)",
+    ),
     "evaluate": (
         "terrain_runner.tracking.evaluate",
         "measure a skill stage's result (--stage track)",

@@ -243,6 +243,8 @@ class ClosedLoop:
         first_action: np.ndarray | None = None,
         record_states: bool = False,
         record_steps: bool = False,
+        ref_ctrl: np.ndarray | None = None,
+        ref_sensory: list[np.ndarray] | None = None,
     ) -> Episode:
         """Run ``b`` rollouts for ``n_fragments`` control fragments.
 
@@ -260,6 +262,10 @@ class ClosedLoop:
             actions for each of the first G' fragments (a schedule).
           record_states: keep the state at every control point (``Episode.states``).
           record_steps: keep per-step records for task checks (``Episode.steps``).
+          ref_ctrl: ``(b, K, F, nu)`` each rollout's own open-loop targets ã
+            instead of the reference's (a scaled reference, §4.1.1).
+          ref_sensory: per phase, ``(b, n_points + 1, n_k)`` each rollout's own
+            s̃ at the control points instead of the reference's.
         """
         m, ref, s = self.model, self.ref, self.structure
         F = ref.F
@@ -325,13 +331,17 @@ class ClosedLoop:
                 heading[ids, g] = sens.heading
                 head[ids, g] = sens.head
             phv = self.phases.phase(ids, k)
-            u = np.broadcast_to(ref.ctrl[k, o * c : (o + 1) * c], (len(ids), c, m.nu)).copy()
+            if ref_ctrl is None:
+                u = np.broadcast_to(ref.ctrl[k, o * c : (o + 1) * c], (len(ids), c, m.nu)).copy()
+            else:
+                u = np.array(ref_ctrl[ids, k, o * c : (o + 1) * c])
             for ph in np.unique(phv):
                 rows = np.flatnonzero(phv == ph)
                 rid = ids[rows]
                 parts = s.sensors[ph]
                 st_rows = stance[rows]
-                ds = sensor_vector(_take(sens, rows), parts, st_rows) - self._s_ref[ph][jr]
+                s_ref = self._s_ref[ph][jr] if ref_sensory is None else ref_sensory[ph][rid, jr]
+                ds = sensor_vector(_take(sens, rows), parts, st_rows) - s_ref
                 xs = ds / scale_vector(parts)
                 dev_sum[rid] += np.linalg.norm(xs, axis=1)
                 dev_n[rid] += 1

@@ -506,6 +506,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="DEG",
         help="push direction, degrees from the world x axis (default 90: to the left)",
     )
+    p.add_argument(
+        "--obstacle-height",
+        type=float,
+        metavar="H",
+        help="with --feedback on a clearing skill: simulate its parameterized family at "
+        "obstacle height H m (family.npz), beside the unparameterized controller at H (the ghost)",
+    )
     p.add_argument("--take", help="which clip of a multi-clip file (LAAS .npz), e.g. sv01")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -539,6 +546,10 @@ def _check_outputs(args: argparse.Namespace) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if is_skill_folder(args.clip) and args.feedback and args.obstacle_height is not None:
+        return run_family(args)
+    if args.obstacle_height is not None:
+        raise InputError("--obstacle-height", "needs --feedback and a clearing skill's folder")
     if is_skill_folder(args.clip) and args.feedback:
         return run_feedback(args)
     if args.feedback:
@@ -768,6 +779,80 @@ def run_feedback(args: argparse.Namespace) -> int:
             "open_loop_fell_at_s": fell[0],
             "video": args.video,
             "strip": strip_path if args.video else None,
+        }
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2)
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0
+
+
+def run_family(args: argparse.Namespace) -> int:
+    """A clearing skill's family member at ``--obstacle-height`` (closed) beside its base controller."""
+    from terrain_runner.parameterize.continuation import rbf_model
+    from terrain_runner.parameterize.train import family_model, load_family
+
+    folder = Path(args.clip)
+    h = float(args.obstacle_height)
+    family = load_family(folder, nthread=1)
+    lo, hi = family.cfg.explore
+    if not lo <= h <= hi:
+        raise InputError("--obstacle-height", f"must be within {lo:g}-{hi:g} m, got {h:g}")
+    strip_path = _check_outputs(args)
+    cfg = HumanoidConfig()
+    thetas, Z, _ = family_model(folder)
+    z = family.clip(rbf_model(thetas, Z, family.cfg.step)(h)[0])
+    start = family.ref.start_state[None]
+    if args.noise_seed is not None:
+        start = family.noisy_starts(1, np.random.default_rng(args.noise_seed))
+    runs = {}
+    for name, zz in (("family", z), ("base", family.zero())):
+        ok, ep = family.episode(h, zz, start)
+        q = np.concatenate(
+            [
+                family._starts_for(h, zz[None], start)[:, None, 1 : 1 + family.base_model.nq],
+                ep.steps["qpos"],
+            ],
+            axis=1,
+        )[0]
+        runs[name] = (bool(ok[0]), _held(q), ep.fall_step[0])
+    dt = family.ref.dt
+    n = max(len(r[1]) for r in runs.values())
+    pad = {
+        k: np.concatenate([r[1], np.repeat(r[1][-1:], n - len(r[1]), 0)]) for k, r in runs.items()
+    }
+    duration = (n - 1) * dt if args.seconds is None else min(args.seconds, (n - 1) * dt)
+    times = frame_times(duration, args.fps)
+    idx = np.clip(np.round(times / dt).astype(int), 0, n - 1)
+    u, v = family.uv(z)
+    verdict = {k: ("succeeds" if r[0] else "fails") for k, r in runs.items()}
+    print(
+        f"{family.skill} at h = {h:.2f} m: family {verdict['family']} (u_h {u:.2f} m, "
+        f"v_h {v:.2f} m/s, alpha {z[-4]:.3f}, beta {z[-3]:.3f}); the {family.h0:.2f} m "
+        f"controller (ghost) {verdict['base']}",
+        file=sys.stderr,
+    )
+    if args.video:
+        import dataclasses
+
+        from terrain_runner.world.build import build_scene
+
+        o = family.course.obstacles[0]
+        course = dataclasses.replace(family.course, obstacles=(dataclasses.replace(o, height=h),))
+        if family.skill == "drop-roll":
+            course = dataclasses.replace(course, start_height=h)
+        scene = build_scene(course, humanoid_cfg=cfg)
+        _write_video(args, scene, cfg, pad["family"][idx], pad["base"][idx], times, strip_path)
+    if args.json:
+        report = {
+            "skill": family.skill,
+            "obstacle_height_m": h,
+            "family_success": runs["family"][0],
+            "base_success": runs["base"][0],
+            "z": {k: float(x) for k, x in zip(family.names, z, strict=True)},
+            "u_h_m": u,
+            "v_h_mps": v,
+            "noise_seed": args.noise_seed,
+            "video": args.video,
         }
         with open(args.json, "w") as f:
             json.dump(report, f, indent=2)

@@ -202,14 +202,19 @@ def open_loop_cycles(model, state: np.ndarray, cycle_ctrl: np.ndarray, F: int) -
     return float(MAX_OPEN_LOOP_CYCLES)
 
 
-STAGES = ("track", "feedback")
+STAGES = ("track", "feedback", "parameterize")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("skill", help="skill name (run, jump, vault, drop-roll) or a skill folder")
     p.add_argument("--stage", required=True, choices=STAGES, help="which stage's result to measure")
     p.add_argument("--json", metavar="FILE", help="write the metrics to this JSON file")
-    p.add_argument("--trials", type=int, default=200, help="feedback: trials per condition")
+    p.add_argument(
+        "--trials",
+        type=int,
+        default=200,
+        help="feedback: trials per condition (200); parameterize: per grid point (40)",
+    )
     p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
     p.add_argument(
         "--noise-scale",
@@ -261,9 +266,45 @@ def run_feedback(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_parameterize(args: argparse.Namespace) -> int:
+    from terrain_runner.feedback.train import skill_folder
+    from terrain_runner.parameterize.evaluate import parameterize_metrics, plot_coverage
+    from terrain_runner.parameterize.train import checkpoint_path
+
+    folder = skill_folder(args.skill)
+    trials = 40 if args.trials == 200 else args.trials  # 200 is the feedback harness's default
+    if trials < 20:
+        raise InputError("--trials", "the parameterize grid needs at least 20 trials a point")
+    metrics = parameterize_metrics(folder, trials=trials, seed=args.seed, progress=print)
+    doc = artifact.read_skill_json(folder)
+    entry = doc["stages"].get("parameterize", {})
+    metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
+    metrics["continuation"] = entry.get("continuation")
+    artifact.write_stage(folder, "parameterize", {**entry, "metrics": metrics})
+    ckpt = checkpoint_path(folder, "predictor-corrector")
+    samples = json.loads(ckpt.read_text())["walk"]["samples"] if ckpt.is_file() else []
+    plot_coverage(folder / "coverage.png", metrics, samples)
+    r = metrics["reach"]
+    print(
+        f"{metrics['skill']}: {metrics['grid_success_rate']:.0%} of the grid over "
+        f"{metrics['range'][0]}-{metrics['range'][1]} m succeeds (a point: >= "
+        f"{metrics['point_success']:.0%} of {trials} noisy trials); mean trial success "
+        f"{metrics['grid_mean_trial_success']:.0%}; works from {r['lowest_ok']} to "
+        f"{r['highest_ok']} m; first failure above {r['first_fail_above']}, below "
+        f"{r['first_fail_below']}; wrote {folder / 'coverage.png'}"
+    )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(metrics, f, indent=2)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     if args.stage == "feedback":
         return run_feedback(args)
+    if args.stage == "parameterize":
+        return run_parameterize(args)
     from terrain_runner.tracking.recipe import load_recipe
     from terrain_runner.tracking.track import scene_model
 

@@ -73,6 +73,7 @@ class Recipe:
     cyclic: bool = False
     samcon: dict = field(default_factory=dict)
     feedback: dict = field(default_factory=dict)
+    parameterize: dict = field(default_factory=dict)
     path: str = ""
 
     def samcon_config(self, **overrides) -> SamconConfig:
@@ -87,6 +88,7 @@ class Recipe:
             "cyclic": self.cyclic,
             "samcon": dict(self.samcon),
             "feedback": dict(self.feedback),
+            "parameterize": dict(self.parameterize),
         }
 
 
@@ -102,7 +104,16 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         ) from None
     if not isinstance(doc, dict):
         raise InputError(p, "expected a mapping with skill, clip, edits, course, samcon")
-    unknown = set(doc) - {"skill", "clip", "edits", "course", "cyclic", "samcon", "feedback"}
+    unknown = set(doc) - {
+        "skill",
+        "clip",
+        "edits",
+        "course",
+        "cyclic",
+        "samcon",
+        "feedback",
+        "parameterize",
+    }
     if unknown:
         raise InputError(p, f"unknown recipe keys {sorted(unknown)}")
     for key in ("skill", "clip"):
@@ -132,6 +143,7 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         cyclic=bool(doc.get("cyclic", False)),
         samcon=samcon,
         feedback=dict(doc.get("feedback") or {}),
+        parameterize=dict(doc.get("parameterize") or {}),
         path=p,
     )
 

@@ -1,0 +1,259 @@
+"""Continuation over a skill parameter θ: the predictor-corrector of §4.1.2, and naive continuation.
+
+Both walk outward from the skill's own θ_0 (where z = its learned controller)
+in steps of ``cfg.step``, first one way then the other, alternating, and stop
+a direction at its first failure or at ``cfg.explore``:
+
+- **predictor-corrector** (the paper's): fit an RBF, f(θ) = p(θ) + Σ λ_i ‖θ − θ_i‖
+  (Eq. 7; ``RBFInterpolator(kernel="linear", degree=1)``), to the solved
+  samples, extrapolate it to the next θ, and simulate the prediction. If it
+  succeeds (validation ≥ ``cfg.target``) the sample is solved with no
+  optimization; if not, CMA-ES starts from the prediction (the corrector);
+- **naive**: CMA-ES at every new θ, started from the nearest solved sample.
+
+A search validates the CMA mean every ``check_every`` generations on fixed
+noisy starts and stops at ``cfg.target``; the sample is solved if its best
+validated z reached ``cfg.accept``.
+
+The walk is resumable: after every sample the samples so far are written to a
+JSON checkpoint (plain numbers), and a rerun goes on from there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cma
+import numpy as np
+from scipy.interpolate import RBFInterpolator
+
+METHODS = ("predictor-corrector", "naive")
+
+
+@dataclass
+class Sample:
+    """One continuation sample: θ, its controller z and how it was found."""
+
+    theta: float
+    z: list[float]
+    solved: bool
+    validation: float  # success rate on the validation starts
+    predicted: float | None  # the prediction's validation (predictor-corrector), before any search
+    optimized: bool  # a CMA search ran
+    generations: int
+    core_seconds: float
+    sim_steps: int
+    order: int = 0
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class Walk:
+    """The state of a continuation walk (what the checkpoint holds)."""
+
+    method: str
+    samples: list[Sample] = field(default_factory=list)
+    finished_dirs: list[int] = field(default_factory=list)  # +1 / -1 once stopped
+
+    @property
+    def solved(self) -> list[Sample]:
+        return sorted((s for s in self.samples if s.solved), key=lambda s: s.theta)
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method,
+            "samples": [s.to_dict() for s in self.samples],
+            "finished_dirs": list(self.finished_dirs),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Walk:
+        return cls(d["method"], [Sample(**s) for s in d["samples"]], list(d["finished_dirs"]))
+
+    def totals(self) -> dict:
+        return {
+            "samples": len(self.samples),
+            "solved": len(self.solved),
+            "optimizations": sum(s.optimized for s in self.samples),
+            "generations": sum(s.generations for s in self.samples),
+            "core_seconds": sum(s.core_seconds for s in self.samples),
+            "sim_steps": sum(s.sim_steps for s in self.samples),
+        }
+
+
+def rbf_model(thetas: np.ndarray, Z: np.ndarray, scale: float):
+    """The Eq. 7 interpolant of the solved z over θ/scale (constant for one sample)."""
+    thetas = np.asarray(thetas, float).reshape(-1, 1) / scale
+    Z = np.asarray(Z, float)
+    if len(thetas) == 1:
+        return lambda t: np.repeat(Z[:1], len(np.atleast_1d(t)), 0)
+    f = RBFInterpolator(thetas, Z, kernel="linear", degree=1)
+    return lambda t: f(np.atleast_1d(np.asarray(t, float)).reshape(-1, 1) / scale)
+
+
+def _save(path: Path, walk: Walk, meta: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"meta": meta, "walk": walk.to_dict()}, indent=1) + "\n")
+    os.replace(tmp, path)
+
+
+def load_walk(path: Path, meta: dict) -> Walk | None:
+    """The checkpointed walk if it was made with the same settings, else None."""
+    if not path.is_file():
+        return None
+    d = json.loads(path.read_text())
+    if d.get("meta") != meta:
+        return None
+    return Walk.from_dict(d["walk"])
+
+
+class Searcher:
+    """CMA-ES on z at one θ (ask/tell), scored by the family's Eq. 10 cost."""
+
+    def __init__(self, family, theta: float, z0: np.ndarray, rng: np.random.Generator, seed: int):
+        cfg = family.cfg
+        self.free = family.free()
+        lo, hi = (b[self.free] for b in family.bounds())
+        self.family, self.theta, self.rng = family, theta, rng
+        self.z0 = np.array(z0, float)
+        x0 = np.clip(self.z0[self.free], lo + 1e-9, hi - 1e-9)
+        opts = {
+            "seed": int(seed),
+            "popsize": cfg.popsize,
+            "CMA_stds": family.steps()[self.free],
+            "bounds": [list(lo), list(hi)],
+            "verb_log": 0,
+            "verbose": -9,
+            "verb_disp": 0,
+            "tolx": 1e-6,
+        }
+        self.es = cma.CMAEvolutionStrategy(list(x0), 1.0, opts)
+        self.sim_steps = 0
+
+    def _full(self, X: np.ndarray) -> np.ndarray:
+        Z = np.repeat(self.z0[None], len(X), 0)
+        Z[:, self.free] = X
+        return Z
+
+    def step(self) -> float:
+        X = np.array(self.es.ask())
+        starts = self.family.noisy_starts(self.family.cfg.trials, self.rng)
+        r = self.family.simulate(self.theta, self._full(X), starts)
+        self.sim_steps += r["sim_steps"]
+        cost = r["cost"].mean(axis=1)
+        self.es.tell(list(X), list(cost))
+        return float(cost.min())
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self._full(np.array(self.es.mean)[None])[0]
+
+
+def continue_family(
+    family,
+    method: str,
+    checkpoint: Path,
+    *,
+    progress=None,
+) -> Walk:
+    """Walk θ outward from θ_0 by ``method`` (see the module docstring), resuming ``checkpoint``."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    cfg = family.cfg
+    meta = {"method": method, "config": cfg.to_dict(), "theta0": family.h0, "dim": family.dim}
+    walk = load_walk(checkpoint, meta) or Walk(method)
+    val_rng = np.random.default_rng([cfg.seed, 1])
+    val_starts = family.noisy_starts(cfg.validation_trials, val_rng)
+
+    def validate(theta: float, z: np.ndarray) -> tuple[float, int]:
+        r = family.simulate(theta, z[None], val_starts)
+        return float(r["ok"].mean()), r["sim_steps"]
+
+    def say(msg: str) -> None:
+        if progress:
+            progress(msg)
+
+    def solve(theta: float, z0: np.ndarray, try_first: bool) -> Sample:
+        t0 = time.process_time()
+        steps = 0
+        predicted = None
+        best_z, best_v = np.array(z0), -1.0
+        if try_first:
+            predicted, n = validate(theta, z0)
+            steps += n
+            best_v = predicted
+            if predicted >= cfg.target:
+                return Sample(
+                    theta, list(map(float, z0)), True, predicted, predicted, False, 0,
+                    time.process_time() - t0, steps,
+                )  # fmt: skip
+        index = len(walk.samples)
+        rng = np.random.default_rng([cfg.seed, 2, index])
+        s = Searcher(family, theta, z0, rng, seed=cfg.seed * 1000 + index + 1)
+        gens = 0
+        while gens < cfg.max_generations:
+            s.step()
+            gens += 1
+            if gens % cfg.check_every == 0 or gens == cfg.max_generations:
+                z = family.clip(s.mean)
+                v, n = validate(theta, z)
+                steps += n
+                say(f"  θ={theta:.3f} gen {gens}: validation {v:.0%}")
+                if v > best_v:
+                    best_z, best_v = z, v
+                if v >= cfg.target:
+                    break
+        steps += s.sim_steps
+        return Sample(
+            theta, list(map(float, best_z)), best_v >= cfg.accept, best_v, predicted, True, gens,
+            time.process_time() - t0, steps,
+        )  # fmt: skip
+
+    def record(sample: Sample) -> None:
+        sample.order = len(walk.samples)
+        walk.samples.append(sample)
+        _save(checkpoint, walk, meta)
+        how = "predicted" if not sample.optimized else f"searched {sample.generations} generations"
+        verdict = "solved" if sample.solved else "FAILED"
+        say(
+            f"θ={sample.theta:.3f}: {verdict}, validation {sample.validation:.0%} ({how}, "
+            f"{sample.core_seconds:.0f} core-s)"
+        )
+
+    theta0 = family.h0
+    if not walk.samples:
+        record(solve(theta0, family.zero(), try_first=True))
+        if not walk.samples[0].solved:
+            walk.finished_dirs = [1, -1]
+            _save(checkpoint, walk, meta)
+    lo, hi = cfg.explore
+    while len(walk.finished_dirs) < 2:
+        for d in (1, -1):
+            if d in walk.finished_dirs:
+                continue
+            solved = walk.solved
+            edge = max(s.theta for s in solved) if d > 0 else min(s.theta for s in solved)
+            theta = round(edge + d * cfg.step, 6)
+            if theta > hi + 1e-9 or theta < lo - 1e-9:
+                walk.finished_dirs.append(d)
+                _save(checkpoint, walk, meta)
+                continue
+            if method == "predictor-corrector":
+                th = np.array([s.theta for s in solved])
+                Z = np.array([s.z for s in solved])
+                z0 = family.clip(rbf_model(th, Z, cfg.step)(theta)[0])
+                sample = solve(theta, z0, try_first=True)
+            else:
+                near = min(solved, key=lambda s: abs(s.theta - theta))
+                sample = solve(theta, np.array(near.z), try_first=False)
+            record(sample)
+            if not sample.solved:
+                walk.finished_dirs.append(d)
+                _save(checkpoint, walk, meta)
+    return walk

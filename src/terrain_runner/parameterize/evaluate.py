@@ -1,0 +1,162 @@
+"""``evaluate SKILL --stage parameterize``: the family on a dense grid of its parameter.
+
+For a clearing skill the grid is the issue's height range every 0.05 m; most
+of its points are not RBF centres. At each height the controller is the
+family's interpolant (Eq. 7) there, run from ``trials`` noisy starts (the
+feedback harness's noise: joints σ = 0.05 rad, root velocity σ = 0.2 m/s).
+A grid point succeeds when at least ``POINT_SUCCESS`` of its trials do the
+skill's task (:class:`~terrain_runner.feedback.clearing.ClearingTask`).
+
+Beyond the range the grid goes on, a step at a time, up and down to the
+continuation's ``explore`` limits, until a point fails: how far the family
+reaches.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from terrain_runner.parameterize.continuation import rbf_model
+
+#: Fraction of a grid point's noisy trials that must succeed for the point to count.
+POINT_SUCCESS = 0.9
+GRID_STEP = 0.05
+
+
+def grid(lo: float, hi: float, step: float = GRID_STEP) -> np.ndarray:
+    n = int(round((hi - lo) / step))
+    return np.round(lo + step * np.arange(n + 1), 6)
+
+
+def parameterize_metrics(folder, *, trials: int = 40, seed: int = 0, progress=None) -> dict:
+    from terrain_runner.parameterize.train import family_model, load_family
+
+    family = load_family(folder)
+    thetas, Z, _ = family_model(folder)
+    cfg = family.cfg
+    predict = rbf_model(thetas, Z, cfg.step)
+    rng = np.random.default_rng([seed, 7])
+    starts = family.noisy_starts(trials, rng)
+    t0 = time.process_time()
+
+    def point(h: float) -> dict:
+        z = family.clip(predict(h)[0])
+        r = family.simulate(h, z[None], starts)
+        rate = float(r["ok"].mean())
+        u, v = family.uv(z)
+        inside = thetas.min() - 1e-9 <= h <= thetas.max() + 1e-9
+        out = {
+            "h": float(h),
+            "success": rate,
+            "ok": rate >= POINT_SUCCESS,
+            "centre": bool(np.isclose(thetas, h, atol=1e-6).any()),
+            "extrapolated": not inside,
+            "u_h": u,
+            "v_h": v,
+        }
+        if progress:
+            progress(f"h = {h:.2f} m: {rate:.0%}{' (extrapolated)' if not inside else ''}")
+        return out
+
+    pts = [point(h) for h in grid(*cfg.range)]
+    beyond = {"above": [], "below": []}
+    for side, direction, limit in (("above", 1, cfg.explore[1]), ("below", -1, cfg.explore[0])):
+        h = (cfg.range[1] if direction > 0 else cfg.range[0]) + direction * GRID_STEP
+        while (direction > 0 and h <= limit + 1e-9) or (direction < 0 and h >= limit - 1e-9):
+            p = point(round(h, 6))
+            beyond[side].append(p)
+            if not p["ok"]:
+                break
+            h += direction * GRID_STEP
+    ok = [p["ok"] for p in pts]
+    reach_hi = max([p["h"] for p in pts + beyond["above"] if p["ok"]], default=None)
+    reach_lo = min([p["h"] for p in pts + beyond["below"] if p["ok"]], default=None)
+    first_fail_above = next((p["h"] for p in beyond["above"] if not p["ok"]), None)
+    first_fail_below = next((p["h"] for p in beyond["below"] if not p["ok"]), None)
+    return {
+        "skill": family.skill,
+        "stage": "parameterize",
+        "parameter": "obstacle height h (m)",
+        "range": list(cfg.range),
+        "grid_step": GRID_STEP,
+        "trials": trials,
+        "seed": seed,
+        "point_success": POINT_SUCCESS,
+        "grid_success_rate": float(np.mean(ok)),
+        "grid_mean_trial_success": float(np.mean([p["success"] for p in pts])),
+        "grid": pts,
+        "beyond": beyond,
+        "solved_centres": [float(t) for t in thetas],
+        "reach": {
+            "lowest_ok": reach_lo,
+            "highest_ok": reach_hi,
+            "first_fail_above": first_fail_above,
+            "first_fail_below": first_fail_below,
+        },
+        "core_seconds_eval": time.process_time() - t0,
+    }
+
+
+def plot_coverage(path, metrics: dict, walk_samples: list[dict]) -> None:
+    """The coverage map (cf. the paper's Fig. 3): samples and the grid's success over h."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    pts = sorted(
+        metrics["grid"] + metrics["beyond"]["above"] + metrics["beyond"]["below"],
+        key=lambda p: p["h"],
+    )
+    h = [p["h"] for p in pts]
+    ax.plot(h, [100 * p["success"] for p in pts], "-", color="0.4", zorder=1)
+    for p in pts:
+        ax.scatter(
+            p["h"],
+            100 * p["success"],
+            marker="o" if p["ok"] else "x",
+            color="tab:green" if p["ok"] else "tab:red",
+            s=30,
+            zorder=3,
+        )
+    ax.axhline(100 * metrics["point_success"], color="tab:red", lw=0.8, ls="--")
+    ax.axvspan(*metrics["range"], color="0.93", zorder=0, label="required range")
+    y = 3.0
+    kinds = {
+        "searched": dict(marker="^", color="tab:blue"),
+        "extrapolated-OK": dict(marker="D", color="tab:cyan"),
+        "failed": dict(marker="X", color="tab:red"),
+    }
+    seen = set()
+    for s in walk_samples:
+        kind = (
+            "failed" if not s["solved"] else ("searched" if s["optimized"] else "extrapolated-OK")
+        )
+        ax.scatter(
+            s["theta"],
+            y,
+            s=60,
+            zorder=4,
+            label=f"sample: {kind}" if kind not in seen else None,
+            **kinds[kind],
+        )
+        seen.add(kind)
+    ax.scatter(
+        [], [], marker="o", color="tab:green", label=f"grid point ≥ {metrics['point_success']:.0%}"
+    )
+    ax.scatter([], [], marker="x", color="tab:red", label="grid point below")
+    ax.set_xlabel("obstacle height h (m)")
+    ax.set_ylabel("success from noisy starts (%)")
+    ax.set_ylim(-2, 104)
+    ax.set_title(
+        f"{metrics['skill']}: {metrics['grid_success_rate']:.0%} of the grid over "
+        f"{metrics['range'][0]}-{metrics['range'][1]} m succeeds ({metrics['trials']} trials a point)"
+    )
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,421 @@
+"""A clearing skill as a family over obstacle height h (paper §4.2, Eq. 9).
+
+The controller for height h is the skill's learned feedback with a few more
+numbers, ``z_h``:
+
+- â_h: an affine offset on the feedback's action set, added to the learned
+  laws' own â (Eq. 9, M_h fixed). It is given at ``knots`` evenly spaced
+  fragments and linear in between (one knot: constant);
+- α: the spatial scale of the reference (Eqs. 5–6): ã and s̃ move away
+  from (α > 1) or towards their clip means;
+- β: the time scale of the reference: the whole clip lasts β times as long;
+- Δu: how much further from the obstacle the maneuver starts (m), so the
+  start distance is u_h = u_0 + Δu;
+- Δv: how much faster it starts (m/s), so the entry speed is v_h = v_0 + Δv.
+
+:class:`HeightFamily` turns ``(h, z)`` into simulations: the course with its
+obstacle at h, the scaled reference, the start state, and the Eq. 10 cost of
+:class:`~terrain_runner.feedback.clearing.ClearingTask` plus the contact
+term E_c of §4.2.1 (jump: the soles below the step top once over it; vault:
+the soles below the box top while over it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from terrain_runner.feedback import sensing
+from terrain_runner.feedback.clearing import _SOLES, ClearingTask
+from terrain_runner.feedback.closedloop import FeedbackReference, perturb_states
+from terrain_runner.feedback.evaluate import JOINT_SIGMA, ROOT_VEL_SIGMA
+from terrain_runner.feedback.policy import FeedbackPolicy
+from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop
+from terrain_runner.sim.simulation import split_state
+
+#: Each clearing skill's height range (the issue's, the paper's Table 1), how
+#: far beyond it continuation may explore, and whether α is used (§4.2: not
+#: for the drop-roll).
+SKILL_RANGES = {
+    "jump": {"range": (0.1, 0.7), "explore": (0.05, 1.0), "alpha": True},
+    "vault": {"range": (0.6, 1.0), "explore": (0.4, 1.3), "alpha": True},
+    "drop-roll": {"range": (0.9, 2.0), "explore": (0.5, 3.0), "alpha": False},
+}
+#: Bounds of (α, β, Δu, Δv) and of each â_h entry (rad).
+BOUNDS = {"alpha": (0.6, 1.5), "beta": (0.7, 1.5), "du": (-0.6, 0.6), "dv": (-1.5, 1.5)}
+A_HAT_BOUND = 0.3
+#: CMA's per-coordinate step sizes: â_h (rad), α, β, Δu (m), Δv (m/s).
+STEP = {"a_hat": 0.05, "alpha": 0.04, "beta": 0.04, "du": 0.08, "dv": 0.2}
+#: Weight of the contact term E_c (per m of sole below the obstacle top).
+W_CONTACT = 10.0
+
+
+@dataclass(frozen=True)
+class FamilyConfig:
+    """Settings of a clearing skill's height family and its continuation.
+
+    Attributes:
+      step: spacing of the continuation samples in h (m).
+      range: the height interval the family must cover (m).
+      explore: how far continuation may go beyond it, to find the limits.
+      knots: fragments at which â_h is given (linear in between).
+      alpha: whether the spatial scale α is optimized (else fixed at 1).
+      popsize, trials: CMA population, and noisy starts each candidate is
+        scored on (fresh starts every generation, shared by the candidates).
+      validation_trials: fixed noisy starts on which a sample is judged.
+      max_generations, check_every: CMA generations per sample, and how often
+        the distribution mean is validated (the search stops at ``target``).
+      target: validation success that ends a search (and that a prediction
+        must reach to be accepted without a search).
+      accept: validation success a sample needs to count as solved.
+      seed: seeds the noise and CMA.
+    """
+
+    step: float = 0.05
+    range: tuple[float, float] = (0.1, 0.7)
+    explore: tuple[float, float] = (0.05, 1.0)
+    knots: int = 2
+    alpha: bool = True
+    popsize: int = 12
+    trials: int = 12
+    validation_trials: int = 100
+    max_generations: int = 40
+    check_every: int = 5
+    target: float = 0.9
+    accept: float = 0.9
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.step <= 0:
+            raise ValueError(f"step must be > 0, got {self.step}")
+        lo, hi = self.range
+        elo, ehi = self.explore
+        if not (elo <= lo < hi <= ehi):
+            raise ValueError(f"need explore[0] <= range[0] < range[1] <= explore[1], got {self}")
+        if self.knots < 1 or self.popsize < 2 or self.trials < 1 or self.validation_trials < 1:
+            raise ValueError("knots, trials and validation_trials must be >= 1, popsize >= 2")
+        if not 0 < self.accept <= self.target <= 1:
+            raise ValueError("need 0 < accept <= target <= 1")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["range"], d["explore"] = list(self.range), list(self.explore)
+        return d
+
+    @classmethod
+    def for_skill(cls, skill: str, overrides: dict | None = None) -> FamilyConfig:
+        if skill not in SKILL_RANGES:
+            raise ValueError(
+                f"no height family for {skill!r} (clearing skills: {', '.join(SKILL_RANGES)})"
+            )
+        d = dict(SKILL_RANGES[skill])
+        d.update(overrides or {})
+        unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown parameterize keys {sorted(unknown)}")
+        for k in ("range", "explore"):
+            d[k] = tuple(float(v) for v in d[k])
+        return cls(**d)
+
+
+def time_scaled(model, ref: FeedbackReference, F_new: int) -> FeedbackReference:
+    """The reference played over ``F_new`` steps per fragment instead of ``ref.F`` (β = F_new/F).
+
+    ã and the states are resampled linearly in time (quaternions renormalized);
+    velocities are divided by β.
+    """
+    K, F, nu = ref.ctrl.shape
+    if F_new == F:
+        return ref
+    beta = F_new / F
+    t_old = np.arange(K * F + 1)
+    t_new = np.arange(K * F_new + 1) / beta
+    ctrl = ref.ctrl.reshape(K * F, nu)
+    ctrl = np.concatenate([ctrl, ctrl[-1:]], 0)
+    new_ctrl = np.stack([np.interp(t_new[:-1], t_old, ctrl[:, i]) for i in range(nu)], 1)
+    st = ref.states
+    cols = np.stack([np.interp(t_new, t_old, st[:, i]) for i in range(st.shape[1])], 1)
+    cols[:, 0] = st[0, 0] + ref.dt * np.arange(len(t_new))
+    _, q, v = split_state(model, cols)
+    for adr in _quat_adrs(model):
+        q[:, adr : adr + 4] /= np.linalg.norm(q[:, adr : adr + 4], axis=1, keepdims=True)
+    v /= beta
+    states = np.concatenate([cols[:, :1], q, v], 1)
+    return dataclasses.replace(ref, ctrl=new_ctrl.reshape(K, F_new, nu), states=states)
+
+
+def _quat_adrs(model) -> list[int]:
+    import mujoco
+
+    out = []
+    for j in range(model.njnt):
+        t = model.jnt_type[j]
+        if t in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL):
+            out.append(int(model.jnt_qposadr[j]) + (3 if t == mujoco.mjtJoint.mjJNT_FREE else 0))
+    return out
+
+
+#: Sensory parts scaled about zero by α (orientations and velocities, Eq. 6);
+#: the others are positions, scaled about their clip mean (Eq. 5).
+_ABOUT_ZERO = {"root_orient", "com_vel", "root_angvel", "swing_foot_vel"}
+
+
+def _alpha_kind(parts: tuple[str, ...]) -> np.ndarray:
+    return np.concatenate(
+        [np.full(sensing.SENSOR_PARTS[p], p in _ABOUT_ZERO) for p in parts]
+    ).astype(bool)
+
+
+@dataclass
+class _Variant:
+    """One (h, F') of a family: its closed loop, task and per-phase references."""
+
+    loop: object
+    task: ClearingTask
+    ctrl_mean: np.ndarray
+    s_ref: list[np.ndarray]
+    s_mean: list[np.ndarray]
+    kinds: list[np.ndarray]
+
+
+@dataclass
+class HeightFamily:
+    """A clearing skill's learned controller, varied over obstacle height (see module doc)."""
+
+    folder: Path
+    cfg: FamilyConfig
+    nthread: int | None = None
+    _variants: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        from terrain_runner.world.course import get_course
+
+        self.folder = Path(self.folder)
+        skill, track, model, ref, setup = load_setup(self.folder)
+        self.skill, self.ref, self.setup = skill, ref, setup
+        self.policy = FeedbackPolicy.load(self.folder / POLICY_FILE, setup.structure)
+        self.course = get_course(track["config"]["course"])
+        if len(self.course.obstacles) != 1:
+            raise ValueError(f"{self.folder}: the skill's course must have one obstacle")
+        self.h0 = float(self.course.obstacles[0].height)
+        self.base_model = model
+        self.m = setup.structure.m
+        self.K = ref.K
+        per_frag = ref.F // (setup.control_steps or ref.F)
+        self.per_frag = per_frag
+        self._knot_w = self._knot_weights()
+        self.start_u0, self.start_v0 = self._start_uv(ref.start_state)
+
+    # ---- the parameter vector z -------------------------------------------
+    @property
+    def names(self) -> list[str]:
+        a = [f"a_hat[{k}][{i}]" for k in range(self.cfg.knots) for i in range(self.m)]
+        return a + ["alpha", "beta", "du", "dv"]
+
+    @property
+    def dim(self) -> int:
+        return self.cfg.knots * self.m + 4
+
+    def zero(self) -> np.ndarray:
+        z = np.zeros(self.dim)
+        z[-4:-2] = 1.0
+        return z
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        n = self.cfg.knots * self.m
+        lo = np.r_[np.full(n, -A_HAT_BOUND), [BOUNDS[k][0] for k in ("alpha", "beta", "du", "dv")]]
+        hi = np.r_[np.full(n, A_HAT_BOUND), [BOUNDS[k][1] for k in ("alpha", "beta", "du", "dv")]]
+        return lo, hi
+
+    def free(self) -> np.ndarray:
+        """Which entries of z are optimized (α is fixed at 1 when ``cfg.alpha`` is off)."""
+        f = np.ones(self.dim, bool)
+        f[-4] = self.cfg.alpha
+        return f
+
+    def steps(self) -> np.ndarray:
+        n = self.cfg.knots * self.m
+        return np.r_[np.full(n, STEP["a_hat"]), [STEP[k] for k in ("alpha", "beta", "du", "dv")]]
+
+    def clip(self, z: np.ndarray) -> np.ndarray:
+        lo, hi = self.bounds()
+        return np.clip(z, lo, hi)
+
+    def _knot_weights(self) -> np.ndarray:
+        """``(K, knots)``: how much each knot's â_h each fragment gets."""
+        n = self.cfg.knots
+        if n == 1:
+            return np.ones((self.K, 1))
+        pos = np.linspace(0, self.K - 1, n)
+        w = np.zeros((self.K, n))
+        for k in range(self.K):
+            i = min(int(np.searchsorted(pos, k, side="right")) - 1, n - 2)
+            t = (k - pos[i]) / (pos[i + 1] - pos[i])
+            w[k, i], w[k, i + 1] = 1 - t, t
+        return w
+
+    def a_hat_of(self, z: np.ndarray) -> np.ndarray:
+        """``(b, K, m)`` affine terms: the learned laws' own plus the family's â_h."""
+        z = np.atleast_2d(z)
+        knots = z[:, : self.cfg.knots * self.m].reshape(len(z), self.cfg.knots, self.m)
+        return self.policy.a_hat[None] + np.einsum("kn,bnm->bkm", self._knot_w, knots)
+
+    def frames(self, beta: np.ndarray) -> np.ndarray:
+        """Steps per fragment for each β (a multiple of the control points per fragment)."""
+        F, p = self.ref.F, self.per_frag
+        return np.maximum(p, np.round(np.asarray(beta) * F / p).astype(int) * p)
+
+    # ---- worlds and references ----------------------------------------------
+    def model_at(self, h: float):
+        from terrain_runner.world.build import compile_scene
+
+        o = self.course.obstacles[0]
+        c = dataclasses.replace(self.course, obstacles=(dataclasses.replace(o, height=h),))
+        if self.skill == "drop-roll":  # the ledge is the start platform
+            c = dataclasses.replace(c, start_height=h)
+        return compile_scene(c)
+
+    def variant(self, h: float, F_new: int) -> _Variant:
+        key = (round(h, 6), int(F_new))
+        if key not in self._variants:
+            if len(self._variants) > 24:
+                self._variants.clear()
+            models = {k[0]: v.loop.model for k, v in self._variants.items()}
+            model = models.get(key[0]) or self.model_at(h)
+            ref = time_scaled(model, self.ref, int(F_new))
+            setup = self.setup
+            if setup.control_steps is not None:
+                setup = dataclasses.replace(setup, control_steps=int(F_new) // self.per_frag)
+            loop = make_loop(self.skill, model, ref, setup, nthread=self.nthread)
+            task = ClearingTask(self.skill, loop)
+            ctrl = ref.ctrl.reshape(-1, ref.ctrl.shape[-1])
+            s_ref = [np.array(v) for v in loop._s_ref]
+            parts = setup.structure.sensors
+            self._variants[key] = _Variant(
+                loop,
+                task,
+                ctrl.mean(0),
+                s_ref,
+                [v.mean(0) for v in s_ref],
+                [_alpha_kind(parts[k]) for k in range(len(parts))],
+            )
+        return self._variants[key]
+
+    # ---- start states ---------------------------------------------------------
+    def _start_uv(self, state: np.ndarray) -> tuple[float, float]:
+        """The reference start's u (stance foot to obstacle, m) and v (CoM speed, m/s)."""
+        model = self.base_model
+        sens = make_loop(self.skill, model, self.ref, self.setup).sense(
+            state[None], self.ref.stance[:1], 0.0
+        )
+        _, q, _ = split_state(model, state[None])
+        foot_x = q[0, 0] + sens.com[0, 0] + sens.d_stance[0, 0]
+        o = self.course.obstacles[0]
+        return float(o.x - foot_x), float(sens.com_vel[0, 0])
+
+    def uv(self, z: np.ndarray) -> tuple[float, float]:
+        """u_h and v_h of a parameter vector (§4.2)."""
+        return self.start_u0 + float(z[-2]), self.start_v0 + float(z[-1])
+
+    def noisy_starts(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        return perturb_states(
+            self.base_model,
+            self.ref.start_state,
+            n,
+            rng,
+            joint_sigma=JOINT_SIGMA,
+            root_vel_sigma=ROOT_VEL_SIGMA,
+        )
+
+    def _starts_for(self, h: float, z: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """``(b * n, nstate)``: each candidate's copy of the starts, moved by Δu, Δv (and h)."""
+        b, n = len(z), len(starts)
+        out = np.repeat(np.asarray(starts, float)[None], b, 0).reshape(b * n, -1)
+        nq = self.base_model.nq
+        du = np.repeat(z[:, -2], n)
+        dv = np.repeat(z[:, -1], n)
+        out[:, 1] -= du  # qpos x: further from the obstacle
+        out[:, 1 + nq] += dv  # root velocity along the course
+        if self.skill == "drop-roll":
+            out[:, 3] += h - self.h0
+        return out
+
+    # ---- simulation -----------------------------------------------------------
+    def simulate(self, h: float, Z: np.ndarray, starts: np.ndarray) -> dict:
+        """Run every candidate of ``Z`` (b, dim) from every start (n): ``(b, n)`` results.
+
+        Returns ``{"ok", "cost", "e_c"}``, each ``(b, n)``, and the physics steps.
+        """
+        Z = np.atleast_2d(np.asarray(Z, float))
+        b, n = len(Z), len(starts)
+        ok = np.zeros((b, n), bool)
+        cost = np.zeros((b, n))
+        e_c = np.zeros((b, n))
+        sim_steps = 0
+        Fs = self.frames(Z[:, -3])
+        for F_new in np.unique(Fs):
+            rows = np.flatnonzero(Fs == F_new)
+            var = self.variant(h, int(F_new))
+            before = var.loop.steps_simulated
+            ep = self._run(h, var, Z[rows], starts)
+            sim_steps += var.loop.steps_simulated - before
+            c, good = var.task(ep)
+            ec = self.contact_term(var.task, ep)
+            ok[rows] = good.reshape(len(rows), n) > 0
+            cost[rows] = (c + W_CONTACT * ec).reshape(len(rows), n)
+            e_c[rows] = ec.reshape(len(rows), n)
+        return {"ok": ok, "cost": cost, "e_c": e_c, "sim_steps": sim_steps}
+
+    def episode(self, h: float, z: np.ndarray, starts: np.ndarray):
+        """One candidate from ``starts``: ``(success, Episode)`` with per-step records."""
+        z = np.asarray(z, float)
+        var = self.variant(h, int(self.frames(z[-3:-2])[0]))
+        ep = self._run(h, var, z[None], starts)
+        return var.task.check(ep)[0], ep
+
+    def _run(self, h: float, var: _Variant, Z: np.ndarray, starts: np.ndarray):
+        """Candidates ``Z`` (all of ``var``'s β) from every start: one batched closed loop.
+
+        Each rollout gets its candidate's α-scaled ã and s̃ (Eqs. 5–6), â and start.
+        """
+        loop, n = var.loop, len(starts)
+        alpha = np.repeat(Z[:, -4], n)
+        ref_ctrl = alpha[:, None, None, None] * (loop.ref.ctrl[None] - var.ctrl_mean)
+        ref_ctrl += var.ctrl_mean
+        s_ref = []
+        for v, mean, kind in zip(var.s_ref, var.s_mean, var.kinds, strict=True):
+            centre = np.where(kind, 0.0, mean)
+            s_ref.append(alpha[:, None, None] * (v[None] - centre) + centre)
+        return loop.simulate(
+            self._starts_for(h, Z, starts),
+            loop.ref.K,
+            M=[Mk[None] for Mk in self.policy.M],
+            a_hat=np.repeat(self.a_hat_of(Z), n, axis=0),
+            ref_ctrl=ref_ctrl,
+            ref_sensory=s_ref,
+            record_steps=True,
+        )
+
+    def contact_term(self, task: ClearingTask, ep) -> np.ndarray:
+        """E_c (§4.2.1), m: how far the soles dip below the obstacle top where they must clear it.
+
+        Jump: any sole beyond the riser (x > x0 − 2 cm) below the step top
+        (the paper's |h − h_f|+). Vault: any sole over the box below its top
+        plus 3 cm (the first term of Eq. 11, h_d = h + 3 cm). Drop-roll: none.
+        """
+        o = task.obstacle
+        b = len(ep.end_state)
+        if o is None or self.skill == "drop-roll":
+            return np.zeros(b)
+        soles = np.nan_to_num(ep.steps["sites"][:, :, _SOLES, :], nan=-1e3)
+        x, zz = soles[..., 0], soles[..., 2]
+        if self.skill == "jump":
+            where = x > o.x0 - 0.02
+            below = np.clip(o.top - 0.01 - zz, 0.0, 0.3)
+        else:
+            where = (x > o.x0) & (x < o.x1)
+            below = np.clip(o.top + 0.03 - zz, 0.0, 0.5)
+        return np.where(where & (zz > -100), below, 0.0).max(axis=(1, 2))

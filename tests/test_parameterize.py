@@ -1,0 +1,199 @@
+"""Parameterization (§4): reference scaling, the RBF predictor, continuation, the height family."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from terrain_runner.parameterize.continuation import continue_family, rbf_model
+from terrain_runner.parameterize.family import FamilyConfig, HeightFamily, time_scaled
+
+JUMP = REPO / "skills" / "jump"
+
+
+def test_rbf_model_is_the_linear_biharmonic_interpolant():
+    """Eq. 7 with φ(r) = r and a linear p: exact on a line, so extrapolation continues it."""
+    th = np.array([0.3, 0.35, 0.4])
+    Z = np.stack([2 * th + 1, -th], 1)
+    f = rbf_model(th, Z, 0.05)
+    np.testing.assert_allclose(f(0.5)[0], [2.0, -0.5], atol=1e-9)
+    np.testing.assert_allclose(f(0.35)[0], Z[1], atol=1e-12)
+    # one sample: the prediction is that sample
+    np.testing.assert_allclose(rbf_model(th[:1], Z[:1], 0.05)(0.9)[0], Z[0])
+
+
+class _Toy:
+    """A family whose controller works at θ when z is within 0.1 of (θ, -2θ) per axis.
+
+    Its cost is the distance to that, so CMA finds it; the linear truth lets
+    the RBF predictor extrapolate exactly, which naive continuation cannot.
+    """
+
+    def __init__(self, cfg: FamilyConfig):
+        self.cfg = cfg
+        self.h0 = 0.3
+        self.dim = 2
+        self.calls = 0
+
+    def truth(self, theta):
+        return np.array([theta, -2 * theta]) * 3
+
+    def zero(self):
+        return self.truth(self.h0)
+
+    def bounds(self):
+        return np.full(2, -10.0), np.full(2, 10.0)
+
+    def free(self):
+        return np.ones(2, bool)
+
+    def steps(self):
+        return np.full(2, 0.1)
+
+    def clip(self, z):
+        return np.clip(z, -10, 10)
+
+    def noisy_starts(self, n, rng):
+        return rng.normal(0, 0.01, (n, 2))
+
+    def simulate(self, theta, Z, starts):
+        self.calls += 1
+        err = np.abs(np.atleast_2d(Z)[:, None, :] + starts[None] - self.truth(theta)).max(-1)
+        return {"ok": err < 0.1, "cost": err, "sim_steps": err.size}
+
+
+def _toy_cfg(**kw):
+    base = dict(
+        step=0.05,
+        range=(0.2, 0.5),
+        explore=(0.2, 0.5),
+        popsize=6,
+        trials=2,
+        validation_trials=4,
+        max_generations=60,
+        check_every=2,
+    )
+    base.update(kw)
+    return FamilyConfig(**base)
+
+
+def test_predictor_corrector_needs_fewer_optimizations_than_naive(tmp_path):
+    cfg = _toy_cfg()
+    pc = continue_family(_Toy(cfg), "predictor-corrector", tmp_path / "pc.json")
+    nv = continue_family(_Toy(cfg), "naive", tmp_path / "naive.json")
+    want = np.round(np.arange(0.2, 0.5001, 0.05), 6)
+    for walk in (pc, nv):
+        np.testing.assert_allclose([s.theta for s in walk.solved], want)
+    # naive searches at every new sample; the predictor's extrapolation of a
+    # linear truth is mostly right, so most samples need no search
+    assert pc.totals()["optimizations"] <= (len(want) - 1) // 2
+    assert nv.totals()["optimizations"] == len(want) - 1
+    assert pc.totals()["sim_steps"] < nv.totals()["sim_steps"]
+
+
+def test_continuation_resumes_from_its_checkpoint(tmp_path):
+    cfg = _toy_cfg()
+    ck = tmp_path / "walk.json"
+    full = continue_family(_Toy(cfg), "predictor-corrector", ck)
+    # cut the checkpoint back to its first three samples and go on from there
+    d = json.loads(ck.read_text())
+    d["walk"]["samples"] = d["walk"]["samples"][:3]
+    d["walk"]["finished_dirs"] = []
+    ck.write_text(json.dumps(d))
+    toy = _Toy(cfg)
+    resumed = continue_family(toy, "predictor-corrector", ck)
+    assert [s.theta for s in resumed.samples] == [s.theta for s in full.samples]
+    np.testing.assert_allclose([s.z for s in resumed.samples], [s.z for s in full.samples])
+    # other settings: the checkpoint is not theirs, and the walk starts over
+    other = continue_family(_Toy(cfg), "predictor-corrector", ck.parent / "walk.json")
+    assert len(other.samples) == len(full.samples)
+    changed = dataclasses.replace(cfg, step=0.1)
+    fresh = continue_family(_Toy(changed), "predictor-corrector", ck)
+    assert [s.theta for s in fresh.samples][:2] == [0.3, 0.4]
+
+
+def test_a_failed_sample_stops_its_direction(tmp_path):
+    class Capped(_Toy):
+        def simulate(self, theta, Z, starts):
+            r = super().simulate(theta, Z, starts)
+            if theta > 0.4:  # nothing works above 0.4
+                r["ok"] = np.zeros_like(r["ok"])
+                r["cost"] = r["cost"] + 5
+            return r
+
+    walk = continue_family(Capped(_toy_cfg()), "naive", tmp_path / "w.json")
+    solved = [s.theta for s in walk.solved]
+    failed = [s.theta for s in walk.samples if not s.solved]
+    assert max(solved) == pytest.approx(0.4) and failed == [pytest.approx(0.45)]
+
+
+def test_family_config_checks_its_settings():
+    with pytest.raises(ValueError, match="explore"):
+        FamilyConfig(range=(0.1, 0.7), explore=(0.2, 0.7))
+    with pytest.raises(ValueError, match="no height family"):
+        FamilyConfig.for_skill("run")
+    with pytest.raises(ValueError, match="unknown parameterize keys"):
+        FamilyConfig.for_skill("jump", {"stepp": 0.1})
+    assert FamilyConfig.for_skill("drop-roll").alpha is False  # §4.2: no α for the drop-roll
+
+
+@pytest.fixture(scope="module")
+def jump_family():
+    return HeightFamily(JUMP, FamilyConfig.for_skill("jump"), nthread=1)
+
+
+def test_time_scaled_reference_keeps_its_ends_and_scales_velocities(jump_family):
+    f = jump_family
+    ref = f.ref
+    assert time_scaled(f.base_model, ref, ref.F) is ref
+    slow = time_scaled(f.base_model, ref, 2 * ref.F)
+    assert slow.ctrl.shape == (ref.K, 2 * ref.F, ref.ctrl.shape[2])
+    assert len(slow.states) == 2 * ref.K * ref.F + 1
+    nq = f.base_model.nq
+    np.testing.assert_allclose(slow.states[0, 1 : 1 + nq], ref.states[0, 1 : 1 + nq])
+    np.testing.assert_allclose(slow.states[-1, 1 : 1 + nq], ref.states[-1, 1 : 1 + nq], atol=1e-12)
+    np.testing.assert_allclose(slow.states[0, 1 + nq :], ref.states[0, 1 + nq :] / 2)
+    # every step of the original is a step of the slowed one: ã at step i is ã at 2i
+    np.testing.assert_allclose(slow.ctrl.reshape(-1, 28)[::2], ref.ctrl.reshape(-1, 28), atol=1e-12)
+
+
+def test_family_at_its_own_height_with_zero_z_is_the_learned_controller(jump_family):
+    """z = (0, α = 1, β = 1, 0, 0) must reproduce the skill's closed loop exactly."""
+    f = jump_family
+    starts = f.noisy_starts(6, np.random.default_rng(3))
+    r = f.simulate(f.h0, f.zero()[None], starts)
+    var = f.variant(f.h0, f.ref.F)
+    loop = var.loop
+    ep = loop.simulate(
+        starts,
+        loop.ref.K,
+        M=[Mk[None] for Mk in f.policy.M],
+        a_hat=f.policy.a_hat[None],
+        record_steps=True,
+    )
+    np.testing.assert_array_equal(r["ok"][0], var.task.check(ep)[0])
+    assert r["ok"].mean() > 0.5  # the learned jump mostly works from noisy starts
+
+
+def test_family_height_changes_the_world_and_the_task(jump_family):
+    f = jump_family
+    starts = f.noisy_starts(4, np.random.default_rng(4))
+    z = f.zero()
+    high = f.simulate(0.7, z[None], starts)
+    assert not high["ok"].any()  # the 0.31 m jump does not get up 0.7 m
+    assert (high["e_c"] > 0.05).all()  # and its soles end up below the top: E_c sees it
+    z2 = z.copy()
+    z2[-2], z2[-1] = 0.3, 0.5
+    u, v = f.uv(z2)
+    assert u == pytest.approx(f.start_u0 + 0.3) and v == pytest.approx(f.start_v0 + 0.5)
+
+
+def test_parameterize_run_says_why_not(capsys):
+    from terrain_runner.cli import main
+
+    assert main(["parameterize", "run"]) == 2
+    assert "run feedback controller" in capsys.readouterr().err
