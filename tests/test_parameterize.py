@@ -116,7 +116,7 @@ def test_continuation_resumes_from_its_checkpoint(tmp_path):
     assert [s.theta for s in fresh.samples][:2] == [0.3, 0.4]
 
 
-def test_a_failed_sample_stops_its_direction(tmp_path):
+def test_failures_halve_the_step_then_stop_the_direction(tmp_path):
     class Capped(_Toy):
         def simulate(self, theta, Z, starts):
             r = super().simulate(theta, Z, starts)
@@ -128,7 +128,9 @@ def test_a_failed_sample_stops_its_direction(tmp_path):
     walk = continue_family(Capped(_toy_cfg()), "naive", tmp_path / "w.json")
     solved = [s.theta for s in walk.solved]
     failed = [s.theta for s in walk.samples if not s.solved]
-    assert max(solved) == pytest.approx(0.4) and failed == [pytest.approx(0.45)]
+    assert max(solved) == pytest.approx(0.4)
+    # 0.45 fails, then half steps nearer: 0.425, 0.4125, and the direction ends
+    assert failed == pytest.approx([0.45, 0.425, 0.4125])
 
 
 def test_family_config_checks_its_settings():
@@ -197,3 +199,26 @@ def test_parameterize_run_says_why_not(capsys):
 
     assert main(["parameterize", "run"]) == 2
     assert "run feedback controller" in capsys.readouterr().err
+
+
+def test_play_obstacle_height_runs_the_family_beside_the_base(tmp_path):
+    """A family of one centre (the skill's own z) at h_0: both characters do the same."""
+    import shutil
+
+    from terrain_runner.cli import main
+
+    folder = tmp_path / "jump"
+    shutil.copytree(JUMP, folder, ignore=shutil.ignore_patterns("*checkpoint*", "*.png"))
+    from terrain_runner.parameterize.train import load_family
+
+    f = load_family(folder, nthread=1)  # the recipe's settings
+    np.savez_compressed(
+        folder / "family.npz", theta=np.array([f.h0]), z=f.zero()[None], validation=np.ones(1)
+    )
+    out = tmp_path / "r.json"
+    args = ["play", str(folder), "--feedback", "--obstacle-height", str(f.h0), "--json", str(out)]
+    assert main(args) == 0
+    r = json.loads(out.read_text())
+    assert r["family_success"] == r["base_success"] is True
+    assert r["z"]["alpha"] == 1.0 and r["u_h_m"] == pytest.approx(f.start_u0)
+    assert main(args[:-2] + ["--obstacle-height", "5"]) == 2  # outside the explore range

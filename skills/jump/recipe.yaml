@@ -44,3 +44,12 @@ feedback:
     sigma0: 0.2
     resample_every: 2
     seed: 0
+# Parameterization (terrain-runner parameterize jump): a family over step
+# height h (§4.2), z_h = (â_h at 2 knots, α, β, Δu, Δv) plus offsets on the
+# stance knee, swing knee and stance ankle (the paper adds the stance knee and
+# shoulder for high vaults, §4.2.1): without them continuation reached
+# 0.47 m (h ≥ 0.485 failed at 89 %, 67 % after 40 CMA generations).
+parameterize:
+  extra_actions: [stance_knee, swing_knee, stance_ankle]
+  popsize: 14
+  max_generations: 50

@@ -4,8 +4,8 @@ A clearing skill's reference is its whole tracked clip (no cycle). A trial
 succeeds when it does the skill's task, as the tracking issue defines it, and
 ends balanced and ready to run:
 
-- jump: no body but the feet touches anything, and a foot stands on the step
-  top in the clip's last 0.1 s;
+- jump: no body but the feet touches anything, and a foot stood on the step
+  top in the clip's last 0.3 s (one running step: it ends running on the step);
 - vault: the hands and feet are the only bodies touching anything, a hand
   touches the box top, no other body touches the box, and it lands beyond it;
 - drop-roll: at the end only the feet touch the ground (over the last 0.3 s);
@@ -45,6 +45,11 @@ ALLOWED = {
 #: Root height (m) below which a trial has fallen, per skill (the roll takes
 #: the pelvis down to 8.5 cm: it is judged by how it ends).
 FALL_HEIGHT = {"jump": 0.5, "vault": 0.4, "drop-roll": 0.03}
+#: The jump's last seconds in which a foot must have stood on the step top:
+#: one running step (the clip ends running on the step, so its last 0.1 s may
+#: be a flight phase; on a lower or higher step than the clip's the flight
+#: falls earlier or later).
+ON_TOP_WINDOW_S = 0.3
 _SOLES = [SENSOR_SITES.index(n) for n in ("right_toe", "right_heel", "left_toe", "left_heel")]
 _HANDS = [SENSOR_SITES.index(n) for n in ("right_wrist", "left_wrist")]
 
@@ -132,7 +137,7 @@ class ClearingTask:
         """``(b,)`` success, and the per-criterion details."""
         st = ep.steps
         S = st["root"].shape[1]
-        last = max(1, int(round(0.1 / self.loop.ref.dt)))
+        last = max(1, int(round(ON_TOP_WINDOW_S / self.loop.ref.dt)))
         alive = ep.survived
         _, q, _ = split_state(self.model, ep.end_state)
         height = q[:, 2] - self._ground(q[:, 0])

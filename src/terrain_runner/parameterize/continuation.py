@@ -13,7 +13,9 @@ a direction at its first failure or at ``cfg.explore``:
 
 A search validates the CMA mean every ``check_every`` generations on fixed
 noisy starts and stops at ``cfg.target``; the sample is solved if its best
-validated z reached ``cfg.accept``.
+validated z reached ``cfg.accept``. After a failed sample the step is halved
+and the walk tries again nearer (at most ``MAX_HALVINGS`` times in a row, then
+that direction ends); after a solved one it grows back.
 
 The walk is resumable: after every sample the samples so far are written to a
 JSON checkpoint (plain numbers), and a rerun goes on from there.
@@ -32,6 +34,8 @@ import numpy as np
 from scipy.interpolate import RBFInterpolator
 
 METHODS = ("predictor-corrector", "naive")
+#: Times the step may be halved in a row after failures before a direction ends.
+MAX_HALVINGS = 2
 
 
 @dataclass
@@ -60,6 +64,7 @@ class Walk:
     method: str
     samples: list[Sample] = field(default_factory=list)
     finished_dirs: list[int] = field(default_factory=list)  # +1 / -1 once stopped
+    steps: dict[str, float] = field(default_factory=dict)  # current step per direction
 
     @property
     def solved(self) -> list[Sample]:
@@ -70,11 +75,17 @@ class Walk:
             "method": self.method,
             "samples": [s.to_dict() for s in self.samples],
             "finished_dirs": list(self.finished_dirs),
+            "steps": dict(self.steps),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> Walk:
-        return cls(d["method"], [Sample(**s) for s in d["samples"]], list(d["finished_dirs"]))
+        return cls(
+            d["method"],
+            [Sample(**s) for s in d["samples"]],
+            list(d["finished_dirs"]),
+            dict(d.get("steps") or {}),
+        )
 
     def totals(self) -> dict:
         return {
@@ -239,7 +250,8 @@ def continue_family(
                 continue
             solved = walk.solved
             edge = max(s.theta for s in solved) if d > 0 else min(s.theta for s in solved)
-            theta = round(edge + d * cfg.step, 6)
+            step = walk.steps.get(str(d), cfg.step)
+            theta = round(edge + d * step, 6)
             if theta > hi + 1e-9 or theta < lo - 1e-9:
                 walk.finished_dirs.append(d)
                 _save(checkpoint, walk, meta)
@@ -252,8 +264,13 @@ def continue_family(
             else:
                 near = min(solved, key=lambda s: abs(s.theta - theta))
                 sample = solve(theta, np.array(near.z), try_first=False)
-            record(sample)
-            if not sample.solved:
+            # adaptive step: halve it after a failure (at most MAX_HALVINGS times
+            # in a row, then the direction ends), grow it back after a success
+            if sample.solved:
+                walk.steps[str(d)] = min(cfg.step, 2 * step)
+            elif step / 2 >= cfg.step / 2**MAX_HALVINGS - 1e-9:
+                walk.steps[str(d)] = step / 2
+            else:
                 walk.finished_dirs.append(d)
-                _save(checkpoint, walk, meta)
+            record(sample)
     return walk

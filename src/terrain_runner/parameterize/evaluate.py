@@ -34,7 +34,7 @@ def parameterize_metrics(folder, *, trials: int = 40, seed: int = 0, progress=No
     from terrain_runner.parameterize.train import family_model, load_family
 
     family = load_family(folder)
-    thetas, Z, _ = family_model(folder)
+    thetas, Z, _ = family_model(folder, family.dim)
     cfg = family.cfg
     predict = rbf_model(thetas, Z, cfg.step)
     rng = np.random.default_rng([seed, 7])
@@ -71,10 +71,21 @@ def parameterize_metrics(folder, *, trials: int = 40, seed: int = 0, progress=No
                 break
             h += direction * GRID_STEP
     ok = [p["ok"] for p in pts]
-    reach_hi = max([p["h"] for p in pts + beyond["above"] if p["ok"]], default=None)
-    reach_lo = min([p["h"] for p in pts + beyond["below"] if p["ok"]], default=None)
-    first_fail_above = next((p["h"] for p in beyond["above"] if not p["ok"]), None)
-    first_fail_below = next((p["h"] for p in beyond["below"] if not p["ok"]), None)
+    everything = sorted(pts + beyond["above"] + beyond["below"], key=lambda p: p["h"])
+    up = [p for p in everything if p["h"] >= family.h0 - 1e-9]
+    down = [p for p in everything if p["h"] <= family.h0 + 1e-9][::-1]
+    # how far the family reaches: from its own height, the first grid point
+    # that fails going up, and going down (None: none within the explore limits)
+    first_fail_above = next((p["h"] for p in up if not p["ok"]), None)
+    first_fail_below = next((p["h"] for p in down if not p["ok"]), None)
+    reach_hi = max(
+        [p["h"] for p in up if first_fail_above is None or p["h"] < first_fail_above],
+        default=None,
+    )
+    reach_lo = min(
+        [p["h"] for p in down if first_fail_below is None or p["h"] > first_fail_below],
+        default=None,
+    )
     return {
         "skill": family.skill,
         "stage": "parameterize",
@@ -90,8 +101,8 @@ def parameterize_metrics(folder, *, trials: int = 40, seed: int = 0, progress=No
         "beyond": beyond,
         "solved_centres": [float(t) for t in thetas],
         "reach": {
-            "lowest_ok": reach_lo,
-            "highest_ok": reach_hi,
+            "lowest_ok_from_h0": reach_lo,
+            "highest_ok_from_h0": reach_hi,
             "first_fail_above": first_fail_above,
             "first_fail_below": first_fail_below,
         },

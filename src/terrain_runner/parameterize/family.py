@@ -28,11 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
+from terrain_runner.character import skeleton
 from terrain_runner.feedback import sensing
 from terrain_runner.feedback.clearing import _SOLES, ClearingTask
 from terrain_runner.feedback.closedloop import FeedbackReference, perturb_states
 from terrain_runner.feedback.evaluate import JOINT_SIGMA, ROOT_VEL_SIGMA
-from terrain_runner.feedback.policy import FeedbackPolicy
+from terrain_runner.feedback.policy import FeedbackPolicy, role_joint
 from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop
 from terrain_runner.sim.simulation import split_state
 
@@ -62,6 +63,9 @@ class FamilyConfig:
       range: the height interval the family must cover (m).
       explore: how far continuation may go beyond it, to find the limits.
       knots: fragments at which â_h is given (linear in between).
+      extra_actions: action roles outside the feedback's set that get an
+        offset too, with the same knots (§4.2.1 adds the stance knee and
+        shoulder for high vaults), e.g. ``[stance_knee, swing_knee]``.
       alpha: whether the spatial scale α is optimized (else fixed at 1).
       popsize, trials: CMA population, and noisy starts each candidate is
         scored on (fresh starts every generation, shared by the candidates).
@@ -78,6 +82,7 @@ class FamilyConfig:
     range: tuple[float, float] = (0.1, 0.7)
     explore: tuple[float, float] = (0.05, 1.0)
     knots: int = 2
+    extra_actions: tuple[str, ...] = ()
     alpha: bool = True
     popsize: int = 12
     trials: int = 12
@@ -103,6 +108,7 @@ class FamilyConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["range"], d["explore"] = list(self.range), list(self.explore)
+        d["extra_actions"] = list(self.extra_actions)
         return d
 
     @classmethod
@@ -118,6 +124,9 @@ class FamilyConfig:
             raise ValueError(f"unknown parameterize keys {sorted(unknown)}")
         for k in ("range", "explore"):
             d[k] = tuple(float(v) for v in d[k])
+        d["extra_actions"] = tuple(d.get("extra_actions") or ())
+        for r in d["extra_actions"]:
+            role_joint(r)
         return cls(**d)
 
 
@@ -169,6 +178,21 @@ def _alpha_kind(parts: tuple[str, ...]) -> np.ndarray:
     ).astype(bool)
 
 
+def _lifted(s_ref: np.ndarray, parts: tuple[str, ...], lift: np.ndarray) -> np.ndarray:
+    """s̃ with its heights over the floor (``com`` and ``swing_foot`` z) raised by ``lift`` (P,).
+
+    At height h the character stands (h − h_0) higher wherever the reference
+    stands on the obstacle; the other parts are relative to the CoM.
+    """
+    out = np.array(s_ref)
+    i = 0
+    for p in parts:
+        if p in ("com", "swing_foot"):
+            out[:, i + 2] += lift
+        i += sensing.SENSOR_PARTS[p]
+    return out
+
+
 @dataclass
 class _Variant:
     """One (h, F') of a family: its closed loop, task and per-phase references."""
@@ -207,17 +231,24 @@ class HeightFamily:
         per_frag = ref.F // (setup.control_steps or ref.F)
         self.per_frag = per_frag
         self._knot_w = self._knot_weights()
+        idx = []
+        for r in self.cfg.extra_actions:
+            j = skeleton.JOINT_BY_NAME[role_joint(r)]
+            idx.extend(range(j.ctrl_adr, j.ctrl_adr + j.nv))
+        self.extra_index = np.array(idx, int)
+        self.m_extra = len(idx)
         self.start_u0, self.start_v0 = self._start_uv(ref.start_state)
 
     # ---- the parameter vector z -------------------------------------------
     @property
     def names(self) -> list[str]:
         a = [f"a_hat[{k}][{i}]" for k in range(self.cfg.knots) for i in range(self.m)]
-        return a + ["alpha", "beta", "du", "dv"]
+        e = [f"extra[{k}][{i}]" for k in range(self.cfg.knots) for i in range(self.m_extra)]
+        return a + e + ["alpha", "beta", "du", "dv"]
 
     @property
     def dim(self) -> int:
-        return self.cfg.knots * self.m + 4
+        return self.cfg.knots * (self.m + self.m_extra) + 4
 
     def zero(self) -> np.ndarray:
         z = np.zeros(self.dim)
@@ -225,7 +256,7 @@ class HeightFamily:
         return z
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        n = self.cfg.knots * self.m
+        n = self.cfg.knots * (self.m + self.m_extra)
         lo = np.r_[np.full(n, -A_HAT_BOUND), [BOUNDS[k][0] for k in ("alpha", "beta", "du", "dv")]]
         hi = np.r_[np.full(n, A_HAT_BOUND), [BOUNDS[k][1] for k in ("alpha", "beta", "du", "dv")]]
         return lo, hi
@@ -237,7 +268,7 @@ class HeightFamily:
         return f
 
     def steps(self) -> np.ndarray:
-        n = self.cfg.knots * self.m
+        n = self.cfg.knots * (self.m + self.m_extra)
         return np.r_[np.full(n, STEP["a_hat"]), [STEP[k] for k in ("alpha", "beta", "du", "dv")]]
 
     def clip(self, z: np.ndarray) -> np.ndarray:
@@ -262,6 +293,21 @@ class HeightFamily:
         z = np.atleast_2d(z)
         knots = z[:, : self.cfg.knots * self.m].reshape(len(z), self.cfg.knots, self.m)
         return self.policy.a_hat[None] + np.einsum("kn,bnm->bkm", self._knot_w, knots)
+
+    def extra_ctrl(self, z: np.ndarray) -> np.ndarray:
+        """``(b, K, nu)`` the extra actions' offsets per fragment, mirrored on left stance."""
+        z = np.atleast_2d(z)
+        b, nu = len(z), self.base_model.nu
+        out = np.zeros((b, self.K, nu))
+        if not self.m_extra:
+            return out
+        n0 = self.cfg.knots * self.m
+        knots = z[:, n0 : n0 + self.cfg.knots * self.m_extra].reshape(b, self.cfg.knots, -1)
+        e = np.einsum("kn,bnm->bkm", self._knot_w, knots)
+        out[:, :, self.extra_index] = e
+        left = self.ref.stance == 1
+        out[:, left] = skeleton.mirror_action(out[:, left])
+        return out
 
     def frames(self, beta: np.ndarray) -> np.ndarray:
         """Steps per fragment for each β (a multiple of the control points per fragment)."""
@@ -292,8 +338,9 @@ class HeightFamily:
             loop = make_loop(self.skill, model, ref, setup, nthread=self.nthread)
             task = ClearingTask(self.skill, loop)
             ctrl = ref.ctrl.reshape(-1, ref.ctrl.shape[-1])
-            s_ref = [np.array(v) for v in loop._s_ref]
             parts = setup.structure.sensors
+            lift = (h - self.h0) * self.ground_fraction(loop)
+            s_ref = [_lifted(np.array(v), parts[k], lift) for k, v in enumerate(loop._s_ref)]
             self._variants[key] = _Variant(
                 loop,
                 task,
@@ -303,6 +350,39 @@ class HeightFamily:
                 [_alpha_kind(parts[k]) for k in range(len(parts))],
             )
         return self._variants[key]
+
+    def ground_fraction(self, loop) -> np.ndarray:
+        """``(P,)`` per control point, how far the reference has moved onto the obstacle's level.
+
+        Jump: 0 up to the reference's last control point with a foot on the
+        floor before it first stands on the step (its lowest ankle above 70 %
+        of h_0), 1 from there, linear in between (the flight). Drop-roll: the
+        same, from 1 on the platform down to 0 at the first floor touch. The
+        vault goes over its box and lands on the floor: 0 throughout.
+        """
+        ref = loop.ref
+        idx = np.arange(0, ref.K * ref.F + 1, loop.control_steps)
+        g = np.zeros(len(idx))
+        if self.skill not in ("jump", "drop-roll"):
+            return g
+        frag = np.minimum(idx // ref.F, ref.K - 1)
+        sens = loop.sense(ref.states[idx], ref.stance[frag], loop.frame_heading)
+        low = sens.feet[:, :, 2].min(axis=1)
+        floor = low.min()
+        up = low > floor + 0.7 * self.h0
+        down = low < floor + 0.03
+        if self.skill == "jump":
+            k1 = int(np.argmax(up)) if up.any() else len(g) - 1
+            k0 = max([k for k in range(k1) if down[k]], default=0)
+            g[k1:] = 1.0
+            g[k0:k1] = np.linspace(0.0, 1.0, k1 - k0, endpoint=False)
+            return g
+        k0 = max([k for k in range(len(g)) if up[k]], default=0)  # last point on the platform
+        after = [k for k in range(k0 + 1, len(g)) if down[k]]
+        k1 = after[0] if after else len(g) - 1
+        g[: k0 + 1] = 1.0
+        g[k0:k1] = np.linspace(1.0, 0.0, k1 - k0, endpoint=False)
+        return g
 
     # ---- start states ---------------------------------------------------------
     def _start_uv(self, state: np.ndarray) -> tuple[float, float]:
@@ -385,6 +465,8 @@ class HeightFamily:
         alpha = np.repeat(Z[:, -4], n)
         ref_ctrl = alpha[:, None, None, None] * (loop.ref.ctrl[None] - var.ctrl_mean)
         ref_ctrl += var.ctrl_mean
+        if self.m_extra:
+            ref_ctrl = ref_ctrl + np.repeat(self.extra_ctrl(Z), n, axis=0)[:, :, None, :]
         s_ref = []
         for v, mean, kind in zip(var.s_ref, var.s_mean, var.kinds, strict=True):
             centre = np.where(kind, 0.0, mean)

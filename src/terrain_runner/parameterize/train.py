@@ -74,13 +74,20 @@ def load_family(folder: Path, *, nthread: int | None = None):
     return HeightFamily(folder, cfg, nthread=nthread)
 
 
-def family_model(folder: Path):
-    """``(thetas, Z, validation)`` of the stored family's centres."""
+def family_model(folder: Path, dim: int | None = None):
+    """``(thetas, Z, validation)`` of the stored family's centres (z of size ``dim``)."""
     path = folder / FAMILY_FILE
     if not path.is_file():
         raise InputError(path, "no family: run `terrain-runner parameterize SKILL` first")
     with np.load(path, allow_pickle=False) as z:
-        return np.array(z["theta"]), np.array(z["z"]), np.array(z["validation"])
+        out = np.array(z["theta"]), np.array(z["z"]), np.array(z["validation"])
+    if dim is not None and out[1].shape[1] != dim:
+        raise InputError(
+            path,
+            f"its controllers have {out[1].shape[1]} numbers, the recipe's parameterize "
+            f"settings give {dim}: rerun `terrain-runner parameterize SKILL`",
+        )
+    return out
 
 
 def run(args: argparse.Namespace) -> int:

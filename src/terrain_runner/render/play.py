@@ -799,7 +799,7 @@ def run_family(args: argparse.Namespace) -> int:
         raise InputError("--obstacle-height", f"must be within {lo:g}-{hi:g} m, got {h:g}")
     strip_path = _check_outputs(args)
     cfg = HumanoidConfig()
-    thetas, Z, _ = family_model(folder)
+    thetas, Z, _ = family_model(folder, family.dim)
     z = family.clip(rbf_model(thetas, Z, family.cfg.step)(h)[0])
     start = family.ref.start_state[None]
     if args.noise_seed is not None:

@@ -289,9 +289,10 @@ def run_parameterize(args: argparse.Namespace) -> int:
         f"{metrics['skill']}: {metrics['grid_success_rate']:.0%} of the grid over "
         f"{metrics['range'][0]}-{metrics['range'][1]} m succeeds (a point: >= "
         f"{metrics['point_success']:.0%} of {trials} noisy trials); mean trial success "
-        f"{metrics['grid_mean_trial_success']:.0%}; works from {r['lowest_ok']} to "
-        f"{r['highest_ok']} m; first failure above {r['first_fail_above']}, below "
-        f"{r['first_fail_below']}; wrote {folder / 'coverage.png'}"
+        f"{metrics['grid_mean_trial_success']:.0%}; from its own height it works "
+        f"{r['lowest_ok_from_h0']}-{r['highest_ok_from_h0']} m, first failing height above "
+        f"{r['first_fail_above']}, below {r['first_fail_below']} (None: none up to the "
+        f"explore limits); wrote {folder / 'coverage.png'}"
     )
     if args.json:
         with open(args.json, "w") as f:
