@@ -222,3 +222,61 @@ def test_play_obstacle_height_runs_the_family_beside_the_base(tmp_path):
     assert r["family_success"] == r["base_success"] is True
     assert r["z"]["alpha"] == 1.0 and r["u_h_m"] == pytest.approx(f.start_u0)
     assert main(args[:-2] + ["--obstacle-height", "5"]) == 2  # outside the explore range
+
+
+def test_extend_reopens_a_direction_that_ended(tmp_path):
+    class Capped(_Toy):
+        cap = 0.4
+
+        def simulate(self, theta, Z, starts):
+            r = super().simulate(theta, Z, starts)
+            if theta > self.cap + 1e-9:
+                r["ok"] = np.zeros_like(r["ok"])
+                r["cost"] = r["cost"] + 5
+            return r
+
+    ck = tmp_path / "w.json"
+    toy = Capped(_toy_cfg())
+    first = continue_family(toy, "predictor-corrector", ck)
+    assert max(s.theta for s in first.solved) == pytest.approx(0.4)
+    toy.cap = 1.0  # what stopped it is gone (wider bounds, say)
+    again = continue_family(toy, "predictor-corrector", ck)  # a plain resume: nothing to do
+    assert len(again.samples) == len(first.samples)
+    more = continue_family(toy, "predictor-corrector", ck, extend=True)
+    assert max(s.theta for s in more.solved) == pytest.approx(0.5)
+    assert [s.theta for s in more.samples[: len(first.samples)]] == [s.theta for s in first.samples]
+
+
+def test_evaluate_parameterize_writes_the_interface_keys(tmp_path):
+    """A family of only the skill's own controller covers a narrow band around h_0."""
+    import shutil
+
+    from terrain_runner.cli import main
+    from terrain_runner.parameterize.train import load_family
+
+    folder = tmp_path / "jump"
+    shutil.copytree(JUMP, folder, ignore=shutil.ignore_patterns("*checkpoint*", "*.png"))
+    f = load_family(folder, nthread=1)
+    np.savez_compressed(
+        folder / "family.npz", theta=np.array([f.h0]), z=f.zero()[None], validation=np.ones(1)
+    )
+    out = tmp_path / "p.json"
+    args = [
+        "evaluate",
+        str(folder),
+        "--stage",
+        "parameterize",
+        "--trials",
+        "20",
+        "--json",
+        str(out),
+    ]
+    assert main(args) == 0
+    r = json.loads(out.read_text())
+    assert r["range"] == [0.1, 0.7] and r["trials"] == 20
+    assert {"grid_success_rate", "core_seconds"} <= set(r)
+    assert len(r["grid"]) == 13 and not any(p["centre"] for p in r["grid"])
+    assert 0 < r["grid_success_rate"] < 0.5  # the 0.31 m jump alone fails at 0.6-0.7 m
+    assert r["reach"]["first_fail_above"] <= 0.5
+    assert (folder / "coverage.png").is_file()
+    assert main(args[:-4] + ["--trials", "5"]) == 2  # fewer than 20 a point is refused

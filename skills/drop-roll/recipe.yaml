@@ -65,3 +65,11 @@ feedback:
     sigma0: 0.2
     resample_every: 2
     seed: 0
+# Parameterization (terrain-runner parameterize drop-roll): a family over drop
+# height h (§4.2), z_h = (â_h at 3 knots plus stance and swing knee offsets,
+# β, Δu, Δv; no α, as in the paper).
+parameterize:
+  knots: 3
+  extra_actions: [stance_knee, swing_knee]
+  popsize: 14
+  max_generations: 50

@@ -172,13 +172,20 @@ def continue_family(
     checkpoint: Path,
     *,
     progress=None,
+    extend: bool = False,
 ) -> Walk:
-    """Walk θ outward from θ_0 by ``method`` (see the module docstring), resuming ``checkpoint``."""
+    """Walk θ outward from θ_0 by ``method`` (see the module docstring), resuming ``checkpoint``.
+
+    ``extend``: reopen the directions that ended at failures (after wider
+    bounds, say), and walk on from the solved edges.
+    """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     cfg = family.cfg
     meta = {"method": method, "config": cfg.to_dict(), "theta0": family.h0, "dim": family.dim}
     walk = load_walk(checkpoint, meta) or Walk(method)
+    if extend and walk.samples and walk.samples[0].solved:
+        walk.finished_dirs, walk.steps = [], {}
     val_rng = np.random.default_rng([cfg.seed, 1])
     val_starts = family.noisy_starts(cfg.validation_trials, val_rng)
 

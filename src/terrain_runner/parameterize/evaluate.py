@@ -30,7 +30,7 @@ def grid(lo: float, hi: float, step: float = GRID_STEP) -> np.ndarray:
     return np.round(lo + step * np.arange(n + 1), 6)
 
 
-def parameterize_metrics(folder, *, trials: int = 40, seed: int = 0, progress=None) -> dict:
+def parameterize_metrics(folder, *, trials: int = 100, seed: int = 0, progress=None) -> dict:
     from terrain_runner.parameterize.train import family_model, load_family
 
     family = load_family(folder)

@@ -46,7 +46,7 @@ SKILL_RANGES = {
     "drop-roll": {"range": (0.9, 2.0), "explore": (0.5, 3.0), "alpha": False},
 }
 #: Bounds of (α, β, Δu, Δv) and of each â_h entry (rad).
-BOUNDS = {"alpha": (0.6, 1.5), "beta": (0.7, 1.5), "du": (-0.6, 0.6), "dv": (-1.5, 1.5)}
+BOUNDS = {"alpha": (0.6, 1.5), "beta": (0.7, 1.5), "du": (-0.8, 1.2), "dv": (-1.5, 2.0)}
 A_HAT_BOUND = 0.3
 #: CMA's per-coordinate step sizes: â_h (rad), α, β, Δu (m), Δv (m/s).
 STEP = {"a_hat": 0.05, "alpha": 0.04, "beta": 0.04, "du": 0.08, "dv": 0.2}

@@ -48,6 +48,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="continuation method (naive: only measured, the family is not replaced)",
     )
     p.add_argument("--fresh", action="store_true", help="start over instead of resuming")
+    p.add_argument(
+        "--extend",
+        action="store_true",
+        help="resume and reopen directions that ended at a failure (e.g. after widening bounds)",
+    )
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -103,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"resuming from {ckpt}")
     t_wall = time.perf_counter()
     say = None if args.quiet else (lambda m: print(m, flush=True))
-    walk = continue_family(family, args.method, ckpt, progress=say)
+    walk = continue_family(family, args.method, ckpt, progress=say, extend=args.extend)
     totals = walk.totals()
     doc = artifact.read_skill_json(folder)
     entry = dict(doc["stages"].get("parameterize") or {})

@@ -213,7 +213,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--trials",
         type=int,
         default=200,
-        help="feedback: trials per condition (200); parameterize: per grid point (40)",
+        help="feedback: trials per condition (200); parameterize: per grid point (100)",
     )
     p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
     p.add_argument(
@@ -222,6 +222,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=1.0,
         help="feedback: multiply the start noise (default 1: joint 0.05 rad, root 0.2 m/s)",
     )
+
+
+def _write_json(path: str | None, metrics: dict) -> int:
+    if path:
+        with open(path, "w") as f:
+            json.dump(metrics, f, indent=2)
+        print(f"wrote {path}")
+    return 0
 
 
 def run_feedback(args: argparse.Namespace) -> int:
@@ -259,11 +267,7 @@ def run_feedback(args: argparse.Namespace) -> int:
             f"{mode:12s} {noise}; pushes: {pushes}; "
             f"50% at {'> 300' if half is None else f'{half:.0f}'} N"
         )
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(metrics, f, indent=2)
-        print(f"wrote {args.json}")
-    return 0
+    return _write_json(args.json, metrics)
 
 
 def run_parameterize(args: argparse.Namespace) -> int:
@@ -272,7 +276,7 @@ def run_parameterize(args: argparse.Namespace) -> int:
     from terrain_runner.parameterize.train import checkpoint_path
 
     folder = skill_folder(args.skill)
-    trials = 40 if args.trials == 200 else args.trials  # 200 is the feedback harness's default
+    trials = 100 if args.trials == 200 else args.trials  # 200 is the feedback harness's default
     if trials < 20:
         raise InputError("--trials", "the parameterize grid needs at least 20 trials a point")
     metrics = parameterize_metrics(folder, trials=trials, seed=args.seed, progress=print)
@@ -294,11 +298,7 @@ def run_parameterize(args: argparse.Namespace) -> int:
         f"{r['first_fail_above']}, below {r['first_fail_below']} (None: none up to the "
         f"explore limits); wrote {folder / 'coverage.png'}"
     )
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(metrics, f, indent=2)
-        print(f"wrote {args.json}")
-    return 0
+    return _write_json(args.json, metrics)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -359,8 +359,4 @@ def run(args: argparse.Namespace) -> int:
         if k in metrics:
             v = metrics[k]
             print(f"{k:28s} {v:.3f}" if isinstance(v, float) else f"{k:28s} {v}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(metrics, f, indent=2)
-        print(f"wrote {args.json}")
-    return 0
+    return _write_json(args.json, metrics)
