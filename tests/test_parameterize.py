@@ -280,3 +280,17 @@ def test_evaluate_parameterize_writes_the_interface_keys(tmp_path):
     assert r["reach"]["first_fail_above"] <= 0.5
     assert (folder / "coverage.png").is_file()
     assert main(args[:-4] + ["--trials", "5"]) == 2  # fewer than 20 a point is refused
+
+
+def test_finish_ends_the_walk_where_it_stands(tmp_path):
+    cfg = _toy_cfg()
+    ck = tmp_path / "w.json"
+    full = continue_family(_Toy(cfg), "predictor-corrector", ck)
+    d = json.loads(ck.read_text())
+    d["walk"]["samples"] = d["walk"]["samples"][:3]
+    d["walk"]["finished_dirs"] = []
+    ck.write_text(json.dumps(d))
+    cut = continue_family(_Toy(cfg), "predictor-corrector", ck, finish=True)
+    assert len(cut.samples) == 3 and sorted(cut.finished_dirs) == [-1, 1]
+    more = continue_family(_Toy(cfg), "predictor-corrector", ck, extend=True)
+    assert [s.theta for s in more.samples] == [s.theta for s in full.samples]

@@ -173,11 +173,13 @@ def continue_family(
     *,
     progress=None,
     extend: bool = False,
+    finish: bool = False,
 ) -> Walk:
     """Walk θ outward from θ_0 by ``method`` (see the module docstring), resuming ``checkpoint``.
 
     ``extend``: reopen the directions that ended at failures (after wider
-    bounds, say), and walk on from the solved edges.
+    bounds, say), and walk on from the solved edges. ``finish``: end every
+    direction where it stands (no new samples; ``extend`` reopens them).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -186,6 +188,9 @@ def continue_family(
     walk = load_walk(checkpoint, meta) or Walk(method)
     if extend and walk.samples and walk.samples[0].solved:
         walk.finished_dirs, walk.steps = [], {}
+    if finish and walk.samples:
+        walk.finished_dirs = [1, -1]
+        _save(checkpoint, walk, meta)
     val_rng = np.random.default_rng([cfg.seed, 1])
     val_starts = family.noisy_starts(cfg.validation_trials, val_rng)
 

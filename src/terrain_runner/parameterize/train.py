@@ -53,6 +53,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="resume and reopen directions that ended at a failure (e.g. after widening bounds)",
     )
+    p.add_argument(
+        "--finish",
+        action="store_true",
+        help="end the walk where its checkpoint stands and write the family (--extend goes on)",
+    )
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -108,7 +113,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"resuming from {ckpt}")
     t_wall = time.perf_counter()
     say = None if args.quiet else (lambda m: print(m, flush=True))
-    walk = continue_family(family, args.method, ckpt, progress=say, extend=args.extend)
+    walk = continue_family(
+        family, args.method, ckpt, progress=say, extend=args.extend, finish=args.finish
+    )
     totals = walk.totals()
     doc = artifact.read_skill_json(folder)
     entry = dict(doc["stages"].get("parameterize") or {})
