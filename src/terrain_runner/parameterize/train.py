@@ -122,10 +122,30 @@ def run(args: argparse.Namespace) -> int:
     walks = dict(entry.get("continuation") or {})
     walks[args.method] = {**totals, "checkpoint": ckpt.name}
     entry["continuation"] = walks
+    solved = walk.solved
+    if args.method == "predictor-corrector" and not solved:
+        # record what was spent, so the failure is in the skill's record too
+        entry.update(
+            {
+                "complete": False,
+                "config": family.cfg.to_dict(),
+                "compute": {
+                    "core_seconds": totals["core_seconds"],
+                    "sim_steps": totals["sim_steps"],
+                    "machine": f"{platform.machine()} {os.cpu_count()} cpus",
+                },
+            }
+        )
+        artifact.write_stage(folder, "parameterize", entry)
+        s0 = walk.samples[0]
+        print(
+            f"{family.skill}: continuation solved no sample; at its own height "
+            f"{s0.theta:g} m the best controller found reached {s0.validation:.0%} of the "
+            f"validation starts (needs {family.cfg.accept:.0%}); {totals['core_seconds']:.0f} "
+            f"core-s. No family written."
+        )
+        return 1
     if args.method == "predictor-corrector":
-        solved = walk.solved
-        if not solved:
-            raise InputError(folder, "continuation solved no sample, not even the skill's own")
         np.savez_compressed(
             folder / FAMILY_FILE,
             theta=np.array([s.theta for s in solved]),
