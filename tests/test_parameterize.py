@@ -294,3 +294,20 @@ def test_finish_ends_the_walk_where_it_stands(tmp_path):
     assert len(cut.samples) == 3 and sorted(cut.finished_dirs) == [-1, 1]
     more = continue_family(_Toy(cfg), "predictor-corrector", ck, extend=True)
     assert [s.theta for s in more.samples] == [s.theta for s in full.samples]
+
+
+def test_refine_confirms_every_centre_on_fresh_starts(tmp_path):
+    from terrain_runner.parameterize.continuation import refine_family
+
+    cfg = _toy_cfg()
+    ck = tmp_path / "w.json"
+    toy = _Toy(cfg)
+    walk = continue_family(toy, "predictor-corrector", ck)
+    refined = refine_family(toy, ck)
+    assert all(s.confirmed is not None for s in refined.solved)
+    for a, b in zip(walk.solved, refined.solved, strict=True):
+        assert b.core_seconds >= a.core_seconds  # the refine's compute is added
+    again = json.loads(ck.read_text())["walk"]["samples"]
+    assert all(s["confirmed"] is not None for s in again if s["solved"])
+    with pytest.raises(ValueError, match="no predictor-corrector walk"):
+        refine_family(toy, tmp_path / "none.json")

@@ -52,6 +52,7 @@ class Sample:
     core_seconds: float
     sim_steps: int
     order: int = 0
+    confirmed: float | None = None  # success on the refine pass's fresh starts
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -285,4 +286,68 @@ def continue_family(
             else:
                 walk.finished_dirs.append(d)
             record(sample)
+    return walk
+
+
+def refine_family(family, checkpoint: Path, *, target: float = 0.95, progress=None) -> Walk:
+    """Search the solved centres again until they reach ``target`` (§4.1.2's corrector, once more).
+
+    A walk accepts a centre as soon as its validation starts reach
+    ``cfg.accept``, so its validation overstates it (the search stopped on a
+    lucky check). Each centre in the family's range is first confirmed on
+    fresh starts; one below ``target`` is searched again from its z (up to
+    ``cfg.max_generations``, stopping at ``target`` on the validation starts),
+    and the new z replaces the old only if it does better on the fresh starts.
+    The refined walk is saved to the same checkpoint.
+    """
+    cfg = family.cfg
+    meta = {"method": "predictor-corrector", "config": cfg.to_dict(), "theta0": family.h0}
+    meta["dim"] = family.dim
+    walk = load_walk(checkpoint, meta)
+    if walk is None:
+        raise ValueError(f"{checkpoint}: no predictor-corrector walk with these settings")
+    val = family.noisy_starts(cfg.validation_trials, np.random.default_rng([cfg.seed, 1]))
+    fresh = family.noisy_starts(cfg.validation_trials, np.random.default_rng([cfg.seed, 3]))
+
+    def rate(theta, z, starts):
+        r = family.simulate(theta, np.asarray(z)[None], starts)
+        return float(r["ok"].mean()), r["sim_steps"]
+
+    lo, hi = cfg.range
+    for s in walk.solved:
+        if s.confirmed is not None or not lo - cfg.step <= s.theta <= hi + cfg.step:
+            continue
+        t0 = time.process_time()
+        old, steps = rate(s.theta, s.z, fresh)
+        new_z, new = s.z, old
+        gens = 0
+        if old < target:
+            rng = np.random.default_rng([cfg.seed, 4, s.order])
+            search = Searcher(
+                family, s.theta, np.array(s.z), rng, seed=cfg.seed * 1000 + 500 + s.order
+            )
+            while gens < cfg.max_generations:
+                search.step()
+                gens += 1
+                if gens % cfg.check_every == 0:
+                    v, n = rate(s.theta, family.clip(search.mean), val)
+                    steps += n
+                    if v >= target:
+                        break
+            steps += search.sim_steps
+            cand = list(map(float, family.clip(search.mean)))
+            c, n = rate(s.theta, cand, fresh)
+            steps += n
+            if c > old:
+                new_z, new = cand, c
+        s.z, s.confirmed = new_z, new
+        s.generations += gens
+        s.core_seconds += time.process_time() - t0
+        s.sim_steps += steps
+        _save(checkpoint, walk, meta)
+        if progress:
+            progress(
+                f"θ={s.theta:.3f}: fresh starts {old:.0%} -> {new:.0%}"
+                + (f" ({gens} generations)" if gens else " (kept)")
+            )
     return walk

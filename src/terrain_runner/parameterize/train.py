@@ -54,6 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="resume and reopen directions that ended at a failure (e.g. after widening bounds)",
     )
     p.add_argument(
+        "--refine",
+        action="store_true",
+        help="search the family's centres again until fresh noisy starts reach 95 %%",
+    )
+    p.add_argument(
         "--finish",
         action="store_true",
         help="end the walk where its checkpoint stands and write the family (--extend goes on)",
@@ -113,9 +118,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"resuming from {ckpt}")
     t_wall = time.perf_counter()
     say = None if args.quiet else (lambda m: print(m, flush=True))
-    walk = continue_family(
-        family, args.method, ckpt, progress=say, extend=args.extend, finish=args.finish
-    )
+    if args.refine:
+        from terrain_runner.parameterize.continuation import refine_family
+
+        if args.method != "predictor-corrector":
+            raise InputError("--refine", "refines the family (the predictor-corrector walk)")
+        try:
+            walk = refine_family(family, ckpt, progress=say)
+        except ValueError as e:
+            raise InputError(ckpt, str(e)) from None
+    else:
+        walk = continue_family(
+            family, args.method, ckpt, progress=say, extend=args.extend, finish=args.finish
+        )
     totals = walk.totals()
     doc = artifact.read_skill_json(folder)
     entry = dict(doc["stages"].get("parameterize") or {})
