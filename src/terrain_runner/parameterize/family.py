@@ -305,8 +305,9 @@ class HeightFamily:
         knots = z[:, n0 : n0 + self.cfg.knots * self.m_extra].reshape(b, self.cfg.knots, -1)
         e = np.einsum("kn,bnm->bkm", self._knot_w, knots)
         out[:, :, self.extra_index] = e
-        left = self.ref.stance == 1
-        out[:, left] = skeleton.mirror_action(out[:, left])
+        if self.setup.structure.mirror:
+            left = self.ref.stance == 1
+            out[:, left] = skeleton.mirror_action(out[:, left])
         return out
 
     def frames(self, beta: np.ndarray) -> np.ndarray:
@@ -315,14 +316,18 @@ class HeightFamily:
         return np.maximum(p, np.round(np.asarray(beta) * F / p).astype(int) * p)
 
     # ---- worlds and references ----------------------------------------------
-    def model_at(self, h: float):
-        from terrain_runner.world.build import compile_scene
-
+    def course_at(self, h: float):
+        """The skill's course with its obstacle at height ``h``."""
         o = self.course.obstacles[0]
         c = dataclasses.replace(self.course, obstacles=(dataclasses.replace(o, height=h),))
         if self.skill == "drop-roll":  # the ledge is the start platform
             c = dataclasses.replace(c, start_height=h)
-        return compile_scene(c)
+        return c
+
+    def model_at(self, h: float):
+        from terrain_runner.world.build import compile_scene
+
+        return compile_scene(self.course_at(h))
 
     def variant(self, h: float, F_new: int) -> _Variant:
         key = (round(h, 6), int(F_new))
@@ -410,7 +415,7 @@ class HeightFamily:
             root_vel_sigma=ROOT_VEL_SIGMA,
         )
 
-    def _starts_for(self, h: float, z: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    def starts_for(self, h: float, z: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """``(b * n, nstate)``: each candidate's copy of the starts, moved by Δu, Δv (and h)."""
         b, n = len(z), len(starts)
         out = np.repeat(np.asarray(starts, float)[None], b, 0).reshape(b * n, -1)
@@ -472,7 +477,7 @@ class HeightFamily:
             centre = np.where(kind, 0.0, mean)
             s_ref.append(alpha[:, None, None] * (v[None] - centre) + centre)
         return loop.simulate(
-            self._starts_for(h, Z, starts),
+            self.starts_for(h, Z, starts),
             loop.ref.K,
             M=[Mk[None] for Mk in self.policy.M],
             a_hat=np.repeat(self.a_hat_of(Z), n, axis=0),

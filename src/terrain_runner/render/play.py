@@ -809,7 +809,7 @@ def run_family(args: argparse.Namespace) -> int:
         ok, ep = family.episode(h, zz, start)
         q = np.concatenate(
             [
-                family._starts_for(h, zz[None], start)[:, None, 1 : 1 + family.base_model.nq],
+                family.starts_for(h, zz[None], start)[:, None, 1 : 1 + family.base_model.nq],
                 ep.steps["qpos"],
             ],
             axis=1,
@@ -832,15 +832,9 @@ def run_family(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     if args.video:
-        import dataclasses
-
         from terrain_runner.world.build import build_scene
 
-        o = family.course.obstacles[0]
-        course = dataclasses.replace(family.course, obstacles=(dataclasses.replace(o, height=h),))
-        if family.skill == "drop-roll":
-            course = dataclasses.replace(course, start_height=h)
-        scene = build_scene(course, humanoid_cfg=cfg)
+        scene = build_scene(family.course_at(h), humanoid_cfg=cfg)
         _write_video(args, scene, cfg, pad["family"][idx], pad["base"][idx], times, strip_path)
     if args.json:
         report = {
