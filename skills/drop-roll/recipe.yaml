@@ -72,4 +72,4 @@ parameterize:
   knots: 3
   extra_actions: [stance_knee, swing_knee]
   popsize: 14
-  max_generations: 50
+  max_generations: 100
