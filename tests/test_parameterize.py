@@ -95,15 +95,19 @@ def test_predictor_corrector_needs_fewer_optimizations_than_naive(tmp_path):
     assert pc.totals()["sim_steps"] < nv.totals()["sim_steps"]
 
 
+def _cut_checkpoint(path, n: int) -> None:
+    """Keep a walk checkpoint's first ``n`` samples, as if it had been stopped there."""
+    d = json.loads(path.read_text())
+    d["walk"]["samples"] = d["walk"]["samples"][:n]
+    d["walk"]["finished_dirs"] = []
+    path.write_text(json.dumps(d))
+
+
 def test_continuation_resumes_from_its_checkpoint(tmp_path):
     cfg = _toy_cfg()
     ck = tmp_path / "walk.json"
     full = continue_family(_Toy(cfg), "predictor-corrector", ck)
-    # cut the checkpoint back to its first three samples and go on from there
-    d = json.loads(ck.read_text())
-    d["walk"]["samples"] = d["walk"]["samples"][:3]
-    d["walk"]["finished_dirs"] = []
-    ck.write_text(json.dumps(d))
+    _cut_checkpoint(ck, 3)  # back to its first three samples; go on from there
     toy = _Toy(cfg)
     resumed = continue_family(toy, "predictor-corrector", ck)
     assert [s.theta for s in resumed.samples] == [s.theta for s in full.samples]
@@ -286,10 +290,7 @@ def test_finish_ends_the_walk_where_it_stands(tmp_path):
     cfg = _toy_cfg()
     ck = tmp_path / "w.json"
     full = continue_family(_Toy(cfg), "predictor-corrector", ck)
-    d = json.loads(ck.read_text())
-    d["walk"]["samples"] = d["walk"]["samples"][:3]
-    d["walk"]["finished_dirs"] = []
-    ck.write_text(json.dumps(d))
+    _cut_checkpoint(ck, 3)
     cut = continue_family(_Toy(cfg), "predictor-corrector", ck, finish=True)
     assert len(cut.samples) == 3 and sorted(cut.finished_dirs) == [-1, 1]
     more = continue_family(_Toy(cfg), "predictor-corrector", ck, extend=True)
