@@ -157,14 +157,8 @@ def time_scaled(model, ref: FeedbackReference, F_new: int) -> FeedbackReference:
 
 
 def _quat_adrs(model) -> list[int]:
-    import mujoco
-
-    out = []
-    for j in range(model.njnt):
-        t = model.jnt_type[j]
-        if t in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL):
-            out.append(int(model.jnt_qposadr[j]) + (3 if t == mujoco.mjtJoint.mjJNT_FREE else 0))
-    return out
+    """qpos addresses of the root's and every ball joint's quaternion."""
+    return [3] + [j.qpos_adr for j in skeleton.JOINTS if j.kind == skeleton.BALL]
 
 
 #: Sensory parts scaled about zero by α (orientations and velocities, Eq. 6);
@@ -393,9 +387,7 @@ class HeightFamily:
     def _start_uv(self, state: np.ndarray) -> tuple[float, float]:
         """The reference start's u (stance foot to obstacle, m) and v (CoM speed, m/s)."""
         model = self.base_model
-        sens = make_loop(self.skill, model, self.ref, self.setup).sense(
-            state[None], self.ref.stance[:1], 0.0
-        )
+        sens = sensing.StateSensor(model)(state[None], self.ref.stance[:1], 0.0)
         _, q, _ = split_state(model, state[None])
         foot_x = q[0, 0] + sens.com[0, 0] + sens.d_stance[0, 0]
         o = self.course.obstacles[0]
