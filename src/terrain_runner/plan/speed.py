@@ -1,0 +1,156 @@
+"""The speed plan of paper §6: the step-length model and Eq. 15.
+
+The runner sees only the next obstacle. At the start of every running step it
+plans the speeds v_1 … v_n of the remaining n steps so that the clearing
+maneuver starts at the distance u_h its family was optimized for (§4.2) with
+the entry speed v_in of its composition (§5.1):
+
+    min  w_u (u − u_h)² + Σ_i w_i (v_i − v_{i−1})²     s.t. v_n = v_in      (15)
+
+where v_0 is the current speed and u = D − Σ_i l(v_i) is the distance left
+when the n-th step ends, with the step-length model l(v) = a·v + b (the paper
+fits l = 0.2 v + 0.17 from its run family, Fig. 6). Every term is linear in the
+speeds, so Eq. 15 is a linear least-squares problem: without bounds its normal
+equations are solved exactly (`numpy.linalg.lstsq`), and with the run family's
+speed range as bounds `scipy.optimize.lsq_linear` solves it exactly too.
+
+Replanning every step from the measured state (the paper's "we replan at every
+step") is the caller's loop: call :func:`plan_speeds` again with the new D and v_0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class StepLengthModel:
+    """l(v) = a·v + b: the length (m) of one running step at speed v (m/s)."""
+
+    a: float
+    b: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.a) and np.isfinite(self.b)):
+            raise ValueError(f"step-length model needs finite coefficients, got {self}")
+        if self.a <= 0:
+            raise ValueError(f"step length must grow with speed (a > 0), got a = {self.a}")
+
+    def __call__(self, v):
+        return self.a * np.asarray(v, float) + self.b
+
+    @classmethod
+    def fit(cls, speeds, lengths) -> StepLengthModel:
+        """Least-squares line through measured (speed, step length) pairs (Fig. 6)."""
+        v = np.asarray(speeds, float).ravel()
+        lengths = np.asarray(lengths, float).ravel()
+        if v.shape != lengths.shape:
+            raise ValueError(f"{v.size} speeds but {lengths.size} step lengths")
+        if v.size < 2 or np.ptp(v) <= 0:
+            raise ValueError("fitting a step-length model needs at least two distinct speeds")
+        A = np.stack([v, np.ones_like(v)], axis=1)
+        (a, b), *_ = np.linalg.lstsq(A, lengths, rcond=None)
+        return cls(float(a), float(b))
+
+
+@dataclass(frozen=True)
+class SpeedPlan:
+    """One solution of Eq. 15.
+
+    Attributes:
+      speeds: ``(n,)`` desired speeds v_1 … v_n; the first is the next step's.
+      n: number of steps planned.
+      u: distance to the obstacle when the n-th step ends (m), predicted by the model.
+      cost: the value of Eq. 15's objective.
+    """
+
+    speeds: np.ndarray
+    n: int
+    u: float
+    cost: float
+
+
+def estimate_steps(
+    distance: float, u_h: float, v0: float, v_in: float, model: StepLengthModel
+) -> int:
+    """n: the steps that cover D − u_h at the mean of the current and entry speeds."""
+    run = distance - u_h
+    if run <= 0:
+        return 1
+    length = float(model(0.5 * (v0 + v_in)))
+    return max(1, int(round(run / max(length, 1e-6))))
+
+
+def plan_speeds(
+    distance: float,
+    v0: float,
+    *,
+    u_h: float,
+    v_in: float,
+    model: StepLengthModel,
+    w_u: float = 1.0,
+    w_v: float | np.ndarray = 1.0,
+    n: int | None = None,
+    bounds: tuple[float, float] | None = None,
+) -> SpeedPlan:
+    """Solve Eq. 15 for the desired speeds of the next n steps.
+
+    Args:
+      distance: D, the distance from the character to the obstacle now (m).
+      v0: the current speed v_0 (m/s).
+      u_h: the take-off distance the clearing controller expects (m).
+      v_in: the entry speed of the clearing maneuver (m/s); v_n is held to it.
+      model: the step-length model l(v).
+      w_u: weight of the distance error.
+      w_v: weight(s) w_i of the speed changes, a scalar or ``(n,)``.
+      n: steps to plan; estimated by :func:`estimate_steps` when None.
+      bounds: (v_min, v_max), the speeds the run family covers; None for none.
+    """
+    for name, value in (("distance", distance), ("v0", v0), ("u_h", u_h), ("v_in", v_in)):
+        if not np.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+    if n is None:
+        n = estimate_steps(distance, u_h, v0, v_in, model)
+    if n < 1:
+        raise ValueError(f"n must be at least 1, got {n}")
+    w = np.broadcast_to(np.asarray(w_v, float), (n,))
+    if w_u < 0 or (w < 0).any():
+        raise ValueError("weights must be non-negative")
+    if bounds is not None and not bounds[0] <= v_in <= bounds[1]:
+        raise ValueError(f"entry speed {v_in} lies outside the speed bounds {bounds}")
+
+    # Unknowns x = v_1 … v_{n−1}; v_n = v_in. Residuals, each linear in x:
+    #   sqrt(w_u)·(D − n·b − a·Σv − u_h)  and  sqrt(w_i)·(v_i − v_{i−1}).
+    m = n - 1
+    rows, rhs = [], []
+    rows.append(-np.sqrt(w_u) * model.a * np.ones(m))
+    rhs.append(-np.sqrt(w_u) * (distance - n * model.b - model.a * v_in - u_h))
+    for i in range(1, n + 1):  # v_i − v_{i−1}
+        r = np.zeros(m)
+        c = 0.0
+        if i <= m:
+            r[i - 1] += 1.0
+        else:
+            c += v_in
+        if i - 1 >= 1:
+            r[i - 2] -= 1.0
+        else:
+            c -= v0
+        rows.append(np.sqrt(w[i - 1]) * r)
+        rhs.append(-np.sqrt(w[i - 1]) * c)
+    A = np.array(rows).reshape(len(rows), m)
+    y = np.array(rhs)
+    if m == 0:
+        x = np.zeros(0)
+    elif bounds is None:
+        x, *_ = np.linalg.lstsq(A, y, rcond=None)
+    else:
+        from scipy.optimize import lsq_linear
+
+        x = lsq_linear(A, y, bounds=bounds, method="bvls").x
+    speeds = np.append(x, v_in)
+    resid = A @ x - y if m else -y
+    u = float(distance - model(speeds).sum())
+    return SpeedPlan(speeds=speeds, n=n, u=u, cost=float(resid @ resid))

@@ -1,0 +1,95 @@
+"""The speed planner of paper §6 (Eq. 15) and its step-length model."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from terrain_runner.plan import StepLengthModel, estimate_steps, plan_speeds
+
+MODEL = StepLengthModel(0.2, 0.17)
+
+
+def objective(x, D, v0, u_h, v_in, w_u, w_v):
+    v = np.append(x, v_in)
+    u = D - MODEL(v).sum()
+    dv = np.diff(np.concatenate([[v0], v]))
+    return w_u * (u - u_h) ** 2 + np.sum(w_v * dv**2)
+
+
+def test_fit_recovers_a_line_and_rejects_bad_input():
+    v = np.linspace(2, 5, 9)
+    m = StepLengthModel.fit(v, 0.31 * v + 0.12)
+    assert m.a == pytest.approx(0.31) and m.b == pytest.approx(0.12)
+    with pytest.raises(ValueError, match="two distinct speeds"):
+        StepLengthModel.fit([3.0, 3.0], [0.8, 0.8])
+    with pytest.raises(ValueError, match="speeds but"):
+        StepLengthModel.fit([3.0, 4.0], [0.8])
+    with pytest.raises(ValueError, match="a > 0"):
+        StepLengthModel(-0.1, 1.0)
+
+
+@pytest.mark.parametrize(
+    "D,v0,v_in,w_u,w_v",
+    [(12.0, 3.0, 4.0, 1.0, 1.0), (7.3, 4.5, 3.2, 10.0, 0.5), (20.0, 2.0, 2.0, 0.3, 2.0)],
+)
+def test_unbounded_plan_is_the_minimum_of_eq15(D, v0, v_in, w_u, w_v):
+    plan = plan_speeds(D, v0, u_h=1.5, v_in=v_in, model=MODEL, w_u=w_u, w_v=w_v)
+    assert plan.speeds[-1] == v_in and len(plan.speeds) == plan.n
+    x0 = np.full(plan.n - 1, v0)
+    ref = minimize(
+        objective, x0, args=(D, v0, 1.5, v_in, w_u, w_v), method="BFGS", options={"gtol": 1e-10}
+    )
+    assert plan.cost == pytest.approx(ref.fun, abs=1e-7)
+    np.testing.assert_allclose(plan.speeds[:-1], ref.x, atol=1e-4)
+    assert plan.u == pytest.approx(D - MODEL(plan.speeds).sum())
+
+
+def test_exact_distance_at_constant_speed_needs_no_change():
+    v = 3.5
+    D = 1.5 + 10 * float(MODEL(v))
+    plan = plan_speeds(D, v, u_h=1.5, v_in=v, model=MODEL)
+    assert plan.n == 10
+    np.testing.assert_allclose(plan.speeds, v, atol=1e-9)
+    assert plan.u == pytest.approx(1.5) and plan.cost == pytest.approx(0.0, abs=1e-12)
+
+
+def test_bounds_hold_and_match_a_bounded_minimizer():
+    D, v0, v_in, bounds = 9.0, 3.0, 4.0, (2.5, 4.2)
+    plan = plan_speeds(D, v0, u_h=1.5, v_in=v_in, model=MODEL, w_u=50.0, n=12, bounds=bounds)
+    assert (plan.speeds >= bounds[0] - 1e-9).all() and (plan.speeds <= bounds[1] + 1e-9).all()
+    free = plan_speeds(D, v0, u_h=1.5, v_in=v_in, model=MODEL, w_u=50.0, n=12)
+    assert free.speeds.min() < bounds[0]  # the bounds are active here
+    ref = minimize(
+        objective,
+        np.full(11, 3.0),
+        args=(D, v0, 1.5, v_in, 50.0, 1.0),
+        bounds=[bounds] * 11,
+        method="L-BFGS-B",
+        options={"ftol": 1e-14, "gtol": 1e-10},
+    )
+    assert plan.cost == pytest.approx(ref.fun, rel=1e-5, abs=1e-8)
+    with pytest.raises(ValueError, match="outside the speed bounds"):
+        plan_speeds(D, v0, u_h=1.5, v_in=5.0, model=MODEL, bounds=bounds)
+
+
+def test_replanning_every_step_arrives_at_u_h_with_v_in():
+    """A kinematic runner that reaches each planned speed only partly, replanned every step."""
+    rng = np.random.default_rng(4)
+    D, v, u_h, v_in = 40.0, 2.5, 1.6, 4.0
+    steps = 0
+    while True:
+        plan = plan_speeds(D, v, u_h=u_h, v_in=v_in, model=MODEL, w_u=20.0, bounds=(2.0, 5.0))
+        if plan.n == 1:
+            break
+        v = v + 0.7 * (plan.speeds[0] - v) + rng.normal(0, 0.05)  # lag and noise
+        D -= float(MODEL(v))
+        steps += 1
+    D -= float(MODEL(v_in))
+    assert steps > 20
+    assert abs(D - u_h) < 0.15
+    assert abs(v - v_in) < 0.2
+
+
+def test_step_estimate():
+    assert estimate_steps(1.0, 1.5, 3.0, 3.0, MODEL) == 1
+    assert estimate_steps(1.5 + 20 * 0.87, 1.5, 3.5, 3.5, MODEL) == 20
