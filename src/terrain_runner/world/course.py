@@ -60,6 +60,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from terrain_runner.errors import CourseError
@@ -716,3 +717,57 @@ def single_obstacle_course(
 def flat_course(length: float = 50.0) -> Course:
     """A flat course of ``length`` (m) with no obstacles (running)."""
     return Course("flat", description="Flat ground for running", length=length)
+
+
+def random_course(
+    rng: np.random.Generator,
+    ranges: dict[str, tuple[float, float]],
+    *,
+    count: tuple[int, int] = (3, 6),
+    gap: tuple[float, float] = (8.0, 30.0),
+    name: str = "random",
+) -> Course:
+    """A random course for ``terrain-runner evaluate courses`` (issue 6).
+
+    Between ``count[0]`` and ``count[1]`` obstacles (inclusive), each for a
+    skill drawn uniformly from ``ranges`` with a height drawn uniformly from
+    that skill's range (m), separated by flat gaps drawn from ``gap`` (m,
+    from one obstacle's far end to the next one's near end; the first gap is
+    the run-up from x = 0). Vault boxes are 0.4 m deep and 1.6 m wide, as in
+    the vault clip; a ledge's platform is the last 2 m before its edge.
+    """
+    if not ranges:
+        raise CourseError(None, "random_course needs at least one skill")
+    for skill, (lo, hi) in ranges.items():
+        if skill not in TYPE_OF_SKILL:
+            raise CourseError(
+                None, f"unknown skill {skill!r}; expected one of {', '.join(TYPE_OF_SKILL)}"
+            )
+        if not 0 < lo <= hi:
+            raise CourseError(
+                None, f"height range of {skill} must satisfy 0 < lo <= hi, got {lo}, {hi}"
+            )
+    if not 1 <= count[0] <= count[1] or not 0 < gap[0] <= gap[1]:
+        raise CourseError(None, f"bad count {count} or gap {gap}")
+    skills = sorted(ranges)
+    n = int(rng.integers(count[0], count[1] + 1))
+    obstacles: list[Obstacle] = []
+    far = 0.0
+    for _ in range(n):
+        skill = skills[int(rng.integers(len(skills)))]
+        lo, hi = ranges[skill]
+        h = round(float(rng.uniform(lo, hi)), 3)
+        near = far + float(rng.uniform(*gap))
+        kind = TYPE_OF_SKILL[skill]
+        if kind == "step":
+            o = Obstacle("step", round(near, 2), h)
+        elif kind == "vault":
+            o = Obstacle("vault", round(near, 2), h, depth=0.4, width=1.6)
+        else:
+            o = Obstacle("ledge", round(near + 2.0, 2), h, depth=2.0)
+        obstacles.append(o)
+        far = o.x_max
+    text = ", ".join(
+        f"{SKILL_OF_TYPE[o.type]} {_fmt(o.height)} m at {_fmt(o.x)} m" for o in obstacles
+    )
+    return Course(name, obstacles=tuple(obstacles), description=text, length=far + RUN_OUT)
