@@ -93,3 +93,29 @@ def test_replanning_every_step_arrives_at_u_h_with_v_in():
 def test_step_estimate():
     assert estimate_steps(1.0, 1.5, 3.0, 3.0, MODEL) == 1
     assert estimate_steps(1.5 + 20 * 0.87, 1.5, 3.5, 3.5, MODEL) == 20
+
+
+def test_direction_tracking_lines_up_a_perpendicular_approach():
+    """A kinematic runner, 3 m off the line and 30° off its heading, the wrong way, replanned per step."""
+    from terrain_runner.plan import ApproachLine, turn_for_step
+
+    line = ApproachLine(point=(30.0, 1.0), heading=np.deg2rad(10.0))
+    p, psi = np.array([0.0, -2.0]), np.deg2rad(40.0)
+    max_turn = np.deg2rad(8.0)
+    turns = []
+    while line.offset(p)[0] < -0.5:
+        phi = turn_for_step(p, psi, line, max_turn=max_turn)
+        turns.append(phi)
+        psi += phi
+        p = p + float(MODEL(3.5)) * np.array([np.cos(psi), np.sin(psi)])
+    assert max(abs(t) for t in turns) <= max_turn + 1e-12
+    assert abs(line.offset(p)[1]) < 0.1
+    assert abs(np.rad2deg(psi - line.heading)) < 2.0
+    assert turns[0] == pytest.approx(-max_turn)  # far off: turns as hard as it may
+
+
+def test_direction_tracking_rejects_bad_limits():
+    from terrain_runner.plan import ApproachLine, turn_for_step
+
+    with pytest.raises(ValueError, match="lookahead"):
+        turn_for_step((0, 0), 0.0, ApproachLine((5.0, 0.0), 0.0), max_turn=0.1, lookahead=0)
