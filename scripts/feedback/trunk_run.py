@@ -82,6 +82,15 @@ if os.environ.get("SEAM", "0") == "1":  # spread the cycle's end-start mismatch 
     ref_comv = ref_comv + w[:, None] * e_v
 
 
+FACING = os.environ.get("FACING", "0") == "1"
+
+
+def _yaw(q):
+    x = q.apply([1.0, 0.0, 0.0])
+    return float(np.arctan2(x[1], x[0]))
+
+
+ref_yaw = np.array([_yaw(q) for q in ref_pel])
 GAIN_NAMES = (
     "k_roll", "k_pitch", "k_yaw", "k_sw", "cd_x", "cv_x", "cd_y", "cv_y", "k_chest", "lean_v",
     "knee_z", "knee_vz", "ankle_vx", "ankle_vy",
@@ -90,7 +99,7 @@ KNEE = ["right_knee", "left_knee"]
 ANKLE = ["right_ankle", "left_ankle"]
 
 
-def simulate(start, g, cycles=20, control=5, sync=False):
+def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), sync=False):
     k_st = np.array(g[0:3])
     k_sw, cdx, cvx, cdy, cvy, k_ch, lean = g[3:10]
     kz, kvz, kax, kay = (list(g[10:14]) + [0.0] * 4)[:4]
@@ -127,12 +136,20 @@ def simulate(start, g, cycles=20, control=5, sync=False):
             dd = (com - d.xpos[foot_ids[st]]) - (ref_com[t] - ref_foot[t, st])
             dv = comv - ref_comv[t]
             q_p = R.from_quat(q_xyzw(d.qpos[3:7]))
+            if FACING:  # deviations in the frame turned by the heading error
+                psi = _yaw(q_p) - ref_yaw[t]
+                Rz = R.from_rotvec([0.0, 0.0, psi])
+                dd = Rz.inv().apply(dd)
+                dv = comv - Rz.apply(ref_comv[t])
+                dv = Rz.inv().apply(dv)
             q_des = R.from_rotvec([0.0, lean * dv[0], 0.0]) * ref_pel[t]
             r = (q_p.inv() * q_des).as_rotvec()  # pelvis frame, current -> desired
             ja = J[HIP[st]].ctrl_adr
             u[ja : ja + 3] = (R.from_rotvec(-k_st * r) * R.from_rotvec(u[ja : ja + 3])).as_rotvec()
             phi = np.array([cdy * dd[1] + cvy * dv[1], -(cdx * dd[0] + cvx * dv[0]), 0.0])
             ja = J[HIP[sw]].ctrl_adr
+            if FACING:
+                phi = Rz.apply(phi)
             world = R.from_rotvec(phi) * q_p * R.from_rotvec(k_sw * r)
             u[ja : ja + 3] = (q_p.inv() * world * R.from_rotvec(u[ja : ja + 3])).as_rotvec()
             u[ch : ch + 3] = (R.from_rotvec(k_ch * r) * R.from_rotvec(u[ch : ch + 3])).as_rotvec()
@@ -166,5 +183,5 @@ if __name__ == "__main__":
     print(
         f"gains {gains} noise {noise}: median {np.median(cyc):.2f} cycles, "
         f"20-cycle {np.mean(cyc >= 20) * 100:.0f} %, {time.time() - t0:.1f} s",
-        np.round(cyc, 2),
+        np.round(cyc, 2) if len(cyc) <= 20 else f"quartiles {np.round(np.percentile(cyc, [25, 75]), 2)}",
     )
