@@ -20,9 +20,14 @@ sys.path.insert(0, str(Path(__file__).parent))
 import trunk_run as tr  # noqa: E402
 
 
+#: weight of the mean deviation from the reference (COST=track); 0 scores survival only
+LAMBDA = float(__import__("os").environ.get("LAMBDA", "0"))
+
+
 def _eval(args):
     g, start, cap = args
-    return tr.simulate(start, g, cycles=cap)
+    c = tr.simulate(start, g, cycles=cap)
+    return c - LAMBDA * tr.simulate.dev
 
 
 if __name__ == "__main__":

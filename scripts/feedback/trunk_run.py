@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+import os
+
 import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation as R
@@ -55,6 +57,15 @@ ref_com = np.array(ref_com)
 ref_foot = np.array(ref_foot)
 dt = model.opt.timestep
 ref_comv = np.gradient(ref_com, dt, axis=0)
+EXACT_V = os.environ.get("EXACTV", "0") == "1"  # CoM velocity from MuJoCo, not differences
+if EXACT_V:
+    _v = []
+    for t in range(T + 1):
+        mujoco.mj_setState(model, d, ref.states[t], STATE_SPEC)
+        mujoco.mj_forward(model, d)
+        mujoco.mj_subtreeVel(model, d)
+        _v.append(d.subtree_linvel[0].copy())
+    ref_comv = np.array(_v)
 stance_of_step = np.repeat(ref.stance, F)  # 0 right, 1 left
 cyc_dx = ref_com[T] - ref_com[0]
 from terrain_runner.tracking import artifact  # noqa: E402
@@ -67,7 +78,6 @@ for fi in [skeleton.BODY_NAMES.index(b) for b in ("right_foot", "left_foot")]:
     c = np.concatenate([_con[:, fi].astype(bool)] * 2)
     TD.append(sorted({t % T for t in range(T, 2 * T) if c[t] and not c[t - 50 : t].any()}))
 SYNC_WINDOW = 60
-import os  # noqa: E402
 
 if os.environ.get("SEAM", "0") == "1":  # spread the cycle's end-start mismatch over the cycle
     w = np.arange(T + 1) / T
@@ -110,6 +120,8 @@ def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), s
     ch = J["chest"].ctrl_adr
     tau = 0
     off_steps = [100, 100]
+    dev_sum, dev_n = 0.0, 0
+    simulate.dev = 10.0
     for step in range(cycles * T):
         t = tau % T
         if sync and step % control == 0:
@@ -131,7 +143,11 @@ def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), s
             st = stance_of_step[t]
             sw = 1 - st
             com = d.subtree_com[0].copy()
-            comv = (com - prev_com) / (control * dt) if step else ref_comv[t]
+            if EXACT_V:
+                mujoco.mj_subtreeVel(model, d)
+                comv = d.subtree_linvel[0].copy()
+            else:
+                comv = (com - prev_com) / (control * dt) if step else ref_comv[t]
             prev_com = com
             dd = (com - d.xpos[foot_ids[st]]) - (ref_com[t] - ref_foot[t, st])
             dv = comv - ref_comv[t]
@@ -144,6 +160,8 @@ def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), s
                 dv = Rz.inv().apply(dv)
             q_des = R.from_rotvec([0.0, lean * dv[0], 0.0]) * ref_pel[t]
             r = (q_p.inv() * q_des).as_rotvec()  # pelvis frame, current -> desired
+            dev_sum += r @ r + 0.25 * dv @ dv + 4.0 * (com[2] - ref_com[t, 2]) ** 2
+            dev_n += 1
             ja = J[HIP[st]].ctrl_adr
             u[ja : ja + 3] = (R.from_rotvec(-k_st * r) * R.from_rotvec(u[ja : ja + 3])).as_rotvec()
             phi = np.array([cdy * dd[1] + cvy * dv[1], -(cdx * dd[0] + cvx * dv[0]), 0.0])
@@ -162,6 +180,7 @@ def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), s
             d.ctrl[:] = u
         mujoco.mj_step(model, d)
         if step % 10 == 0:
+            simulate.dev = dev_sum / max(dev_n, 1)
             if d.qpos[2] < 0.5:
                 return tau / T
             for c in d.contact[: d.ncon]:
