@@ -27,7 +27,14 @@ LAMBDA = float(__import__("os").environ.get("LAMBDA", "0"))
 def _eval(args):
     g, start, cap = args
     c = tr.simulate(start, g, cycles=cap)
+    if CONTRACT:  # deviation at each cycle boundary; a fall costs 2 per cycle short
+        b = tr.simulate.boundary
+        return -(sum(b) / max(len(b), 1) + 2.0 * (cap - c))
     return c - LAMBDA * tr.simulate.dev
+
+
+#: score the one-cycle map's contraction instead of survival
+CONTRACT = __import__("os").environ.get("CONTRACT", "0") == "1"
 
 
 if __name__ == "__main__":

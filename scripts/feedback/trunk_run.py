@@ -11,7 +11,13 @@ Around the tracked run reference ã, every CONTROL steps:
 
 Prints 20-cycle survival from the harness's noisy starts.
 
-Usage: python scripts/feedback/trunk_run.py TRIALS NOISE K_ST K_SW CD CV
+Usage: python scripts/feedback/trunk_run.py TRIALS NOISE (GAINS… | RESULT.json)
+
+Environment switches (all off by default): EXACTV=1 CoM velocity from
+MuJoCo instead of differences; FACING=1 deviations in the heading-error
+frame; SEAM=1 the cycle's end-start mismatch spread over the cycle; SYNC=1
+clock reset at touch-downs; CONTROL=steps between actions (5);
+RUN_FOLDER=another tracked run.
 """
 
 import sys
@@ -29,7 +35,13 @@ from terrain_runner.feedback.evaluate import _noisy_starts
 from terrain_runner.feedback.train import load_setup
 from terrain_runner.sim.simulation import STATE_SPEC
 
-skill, track, model, ref, setup = load_setup(Path("skills/run"))
+if os.environ.get("VARIANT"):  # a contact-model variant (contact_variant.py)
+    sys.path.insert(0, str(Path(__file__).parent))
+    import contact_variant
+
+    contact_variant.apply(os.environ["VARIANT"])
+RUN_FOLDER = Path(os.environ.get("RUN_FOLDER", "skills/run"))
+skill, track, model, ref, setup = load_setup(RUN_FOLDER)
 K, F = ref.K, ref.F
 T = K * F
 u_ref = ref.ctrl.reshape(T, -1)
@@ -70,7 +82,7 @@ stance_of_step = np.repeat(ref.stance, F)  # 0 right, 1 left
 cyc_dx = ref_com[T] - ref_com[0]
 from terrain_runner.tracking import artifact  # noqa: E402
 
-_arr = artifact.load_tracking(Path("skills/run"))
+_arr = artifact.load_tracking(RUN_FOLDER)
 _i0 = int(track["metrics"]["cycle_start_fragment"])
 _con = _arr["sim_contacts"][_i0 * F : _i0 * F + T + 1][1:]  # contact at the end of step t
 TD = []  # reference touch-down step per foot: first contact after >= 50 steps off
@@ -109,7 +121,9 @@ KNEE = ["right_knee", "left_knee"]
 ANKLE = ["right_ankle", "left_ankle"]
 
 
-def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), sync=False):
+def simulate(
+    start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), sync=os.environ.get("SYNC", "0") == "1"
+):
     k_st = np.array(g[0:3])
     k_sw, cdx, cvx, cdy, cvy, k_ch, lean = g[3:10]
     kz, kvz, kax, kay = (list(g[10:14]) + [0.0] * 4)[:4]
@@ -122,6 +136,7 @@ def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), s
     off_steps = [100, 100]
     dev_sum, dev_n = 0.0, 0
     simulate.dev = 10.0
+    simulate.boundary = []
     for step in range(cycles * T):
         t = tau % T
         if sync and step % control == 0:
@@ -160,8 +175,11 @@ def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), s
                 dv = Rz.inv().apply(dv)
             q_des = R.from_rotvec([0.0, lean * dv[0], 0.0]) * ref_pel[t]
             r = (q_p.inv() * q_des).as_rotvec()  # pelvis frame, current -> desired
-            dev_sum += r @ r + 0.25 * dv @ dv + 4.0 * (com[2] - ref_com[t, 2]) ** 2
+            dev_now = r @ r + 0.25 * dv @ dv + 4.0 * (com[2] - ref_com[t, 2]) ** 2
+            dev_sum += dev_now
             dev_n += 1
+            if t == 0 and step:
+                simulate.boundary.append(dev_now)
             ja = J[HIP[st]].ctrl_adr
             u[ja : ja + 3] = (R.from_rotvec(-k_st * r) * R.from_rotvec(u[ja : ja + 3])).as_rotvec()
             phi = np.array([cdy * dd[1] + cvy * dv[1], -(cdx * dd[0] + cvx * dv[0]), 0.0])
@@ -193,12 +211,18 @@ def simulate(start, g, cycles=20, control=int(os.environ.get("CONTROL", "5")), s
 if __name__ == "__main__":
     n = int(sys.argv[1])
     noise = float(sys.argv[2])
-    gains = [float(x) for x in sys.argv[3:]] + [0.0] * (14 - len(sys.argv[3:]))
+    if sys.argv[3].endswith(".json"):  # a trunk_cma.py result, at full precision
+        import json
+
+        gains = list(json.loads(Path(sys.argv[3]).read_text())["best"])
+    else:
+        gains = [float(x) for x in sys.argv[3:]]
+    gains += [0.0] * (len(GAIN_NAMES) - len(gains))
     rng = np.random.default_rng(0)
     starts = _noisy_starts(model, ref, n, rng, noise) if noise > 0 else ref.start_state[None]
     t0 = time.time()
     import os
-    cyc = np.array([simulate(s, gains, sync=bool(int(os.environ.get('SYNC', '0')))) for s in starts])
+    cyc = np.array([simulate(s, gains) for s in starts])
     print(
         f"gains {gains} noise {noise}: median {np.median(cyc):.2f} cycles, "
         f"20-cycle {np.mean(cyc >= 20) * 100:.0f} %, {time.time() - t0:.1f} s",
