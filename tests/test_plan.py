@@ -90,6 +90,13 @@ def test_replanning_every_step_arrives_at_u_h_with_v_in():
     assert abs(v - v_in) < 0.2
 
 
+def test_one_step_left_is_the_entry_speed():
+    plan = plan_speeds(2.5, 3.0, u_h=1.5, v_in=3.6, model=MODEL, w_u=2.0, w_v=0.5, n=1)
+    np.testing.assert_array_equal(plan.speeds, [3.6])
+    expected = 2.0 * (2.5 - float(MODEL(3.6)) - 1.5) ** 2 + 0.5 * 0.6**2
+    assert plan.cost == pytest.approx(expected)
+
+
 def test_step_estimate():
     assert estimate_steps(1.0, 1.5, 3.0, 3.0, MODEL) == 1
     assert estimate_steps(1.5 + 20 * 0.87, 1.5, 3.5, 3.5, MODEL) == 20

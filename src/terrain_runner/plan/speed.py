@@ -121,27 +121,17 @@ def plan_speeds(
     if bounds is not None and not bounds[0] <= v_in <= bounds[1]:
         raise ValueError(f"entry speed {v_in} lies outside the speed bounds {bounds}")
 
-    # Unknowns x = v_1 … v_{n−1}; v_n = v_in. Residuals, each linear in x:
-    #   sqrt(w_u)·(D − n·b − a·Σv − u_h)  and  sqrt(w_i)·(v_i − v_{i−1}).
+    # Unknowns x = v_1 … v_{n−1}; v_n = v_in. Every residual is linear in x:
+    #   sqrt(w_u)·(D − n·b − a·Σv − u_h)       distance
+    #   sqrt(w_i)·(v_i − v_{i−1}) = (Δx + c)_i  speed changes, i = 1 … n
     m = n - 1
-    rows, rhs = [], []
-    rows.append(-np.sqrt(w_u) * model.a * np.ones(m))
-    rhs.append(-np.sqrt(w_u) * (distance - n * model.b - model.a * v_in - u_h))
-    for i in range(1, n + 1):  # v_i − v_{i−1}
-        r = np.zeros(m)
-        c = 0.0
-        if i <= m:
-            r[i - 1] += 1.0
-        else:
-            c += v_in
-        if i - 1 >= 1:
-            r[i - 2] -= 1.0
-        else:
-            c -= v0
-        rows.append(np.sqrt(w[i - 1]) * r)
-        rhs.append(-np.sqrt(w[i - 1]) * c)
-    A = np.array(rows).reshape(len(rows), m)
-    y = np.array(rhs)
+    diff = np.eye(n, m) - np.eye(n, m, k=-1)
+    c = np.zeros(n)
+    c[0] -= v0
+    c[-1] += v_in
+    sw = np.sqrt(w)
+    A = np.vstack([-np.sqrt(w_u) * model.a * np.ones((1, m)), sw[:, None] * diff])
+    y = np.concatenate([[-np.sqrt(w_u) * (distance - n * model.b - model.a * v_in - u_h)], -sw * c])
     if m == 0:
         x = np.zeros(0)
     elif bounds is None:
@@ -151,6 +141,6 @@ def plan_speeds(
 
         x = lsq_linear(A, y, bounds=bounds, method="bvls").x
     speeds = np.append(x, v_in)
-    resid = A @ x - y if m else -y
+    resid = A @ x - y
     u = float(distance - model(speeds).sum())
     return SpeedPlan(speeds=speeds, n=n, u=u, cost=float(resid @ resid))
