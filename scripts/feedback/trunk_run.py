@@ -17,7 +17,7 @@ Environment switches (all off by default): EXACTV=1 CoM velocity from
 MuJoCo instead of differences; FACING=1 deviations in the heading-error
 frame; SEAM=1 the cycle's end-start mismatch spread over the cycle; SYNC=1
 clock reset at touch-downs; CONTROL=steps between actions (5);
-RUN_FOLDER=another tracked run.
+RUN_FOLDER=another tracked run; LEGACY=1 the first measurements' loop (see LEGACY below).
 """
 
 import sys
@@ -69,7 +69,7 @@ ref_com = np.array(ref_com)
 ref_foot = np.array(ref_foot)
 dt = model.opt.timestep
 ref_comv = np.gradient(ref_com, dt, axis=0)
-EXACT_V = os.environ.get("EXACTV", "0") == "1"  # CoM velocity from MuJoCo, not differences
+EXACT_V = os.environ.get("EXACTV", "0") == "1" or os.environ.get("LEGACY", "0") != "1"
 if EXACT_V:
     _v = []
     for t in range(T + 1):
@@ -105,6 +105,13 @@ if os.environ.get("SEAM", "0") == "1":  # spread the cycle's end-start mismatch 
 
 
 FACING = os.environ.get("FACING", "0") == "1"
+#: LEGACY=1: as the first measurements (docs/feedback.md, fifth session):
+#: the whole target (ã too) held between actions, CoM and foot positions
+#: compared with the reference one step ahead of them (MuJoCo computes them
+#: before the step's integration), CoM velocity by differences. The default
+#: holds only the feedback, compares at the matching step, and reads the CoM
+#: velocity from MuJoCo.
+LEGACY = os.environ.get("LEGACY", "0") == "1"
 
 
 def _yaw(q):
@@ -115,7 +122,7 @@ def _yaw(q):
 ref_yaw = np.array([_yaw(q) for q in ref_pel])
 GAIN_NAMES = (
     "k_roll", "k_pitch", "k_yaw", "k_sw", "cd_x", "cv_x", "cd_y", "cv_y", "k_chest", "lean_v",
-    "knee_z", "knee_vz", "ankle_vx", "ankle_vy",
+    "knee_z", "knee_vz", "ankle_vx", "ankle_vy", "ankle_z", "ankle_vz",
 )
 KNEE = ["right_knee", "left_knee"]
 ANKLE = ["right_ankle", "left_ankle"]
@@ -126,7 +133,7 @@ def simulate(
 ):
     k_st = np.array(g[0:3])
     k_sw, cdx, cvx, cdy, cvy, k_ch, lean = g[3:10]
-    kz, kvz, kax, kay = (list(g[10:14]) + [0.0] * 4)[:4]
+    kz, kvz, kax, kay, kaz, kavz = (list(g[10:16]) + [0.0] * 6)[:6]
     mujoco.mj_setState(model, d, start, STATE_SPEC)
     d.qacc_warmstart[:] = 0
     mujoco.mj_forward(model, d)
@@ -158,24 +165,25 @@ def simulate(
             st = stance_of_step[t]
             sw = 1 - st
             com = d.subtree_com[0].copy()
+            tl = t if LEGACY or not step else (t - 1) % T  # the step com and xpos belong to
             if EXACT_V:
                 mujoco.mj_subtreeVel(model, d)
                 comv = d.subtree_linvel[0].copy()
             else:
                 comv = (com - prev_com) / (control * dt) if step else ref_comv[t]
             prev_com = com
-            dd = (com - d.xpos[foot_ids[st]]) - (ref_com[t] - ref_foot[t, st])
-            dv = comv - ref_comv[t]
+            dd = (com - d.xpos[foot_ids[st]]) - (ref_com[tl] - ref_foot[tl, st])
+            dv = comv - ref_comv[tl]
             q_p = R.from_quat(q_xyzw(d.qpos[3:7]))
             if FACING:  # deviations in the frame turned by the heading error
                 psi = _yaw(q_p) - ref_yaw[t]
                 Rz = R.from_rotvec([0.0, 0.0, psi])
                 dd = Rz.inv().apply(dd)
-                dv = comv - Rz.apply(ref_comv[t])
+                dv = comv - Rz.apply(ref_comv[tl])
                 dv = Rz.inv().apply(dv)
             q_des = R.from_rotvec([0.0, lean * dv[0], 0.0]) * ref_pel[t]
             r = (q_p.inv() * q_des).as_rotvec()  # pelvis frame, current -> desired
-            dev_now = r @ r + 0.25 * dv @ dv + 4.0 * (com[2] - ref_com[t, 2]) ** 2
+            dev_now = r @ r + 0.25 * dv @ dv + 4.0 * (com[2] - ref_com[tl, 2]) ** 2
             dev_sum += dev_now
             dev_n += 1
             if t == 0 and step:
@@ -190,12 +198,14 @@ def simulate(
             u[ja : ja + 3] = (q_p.inv() * world * R.from_rotvec(u[ja : ja + 3])).as_rotvec()
             u[ch : ch + 3] = (R.from_rotvec(k_ch * r) * R.from_rotvec(u[ch : ch + 3])).as_rotvec()
             jk = J[KNEE[st]].ctrl_adr
-            dz = com[2] - ref_com[t, 2]
+            dz = com[2] - ref_com[tl, 2]
             u[jk] += kz * dz + kvz * dv[2]
             jn = J[ANKLE[st]].ctrl_adr
             u[jn] += kay * dv[1]
-            u[jn + 1] += kax * dv[0]
-            d.ctrl[:] = u
+            u[jn + 1] += kax * dv[0] + kaz * dz + kavz * dv[2]
+            delta = u - u_ref[t]
+        # the feedback is held between actions; the open-loop ã changes every step
+        d.ctrl[:] = u if LEGACY else u_ref[t] + delta
         mujoco.mj_step(model, d)
         if step % 10 == 0:
             simulate.dev = dev_sum / max(dev_n, 1)
