@@ -45,7 +45,8 @@ if __name__ == "__main__":
     if out.exists():
         x0 = json.loads(out.read_text())["best"]
     x0 = list(x0) + [0.0] * (len(tr.GAIN_NAMES) - len(x0))
-    es = cma.CMAEvolutionStrategy(x0, 0.3, {"seed": 1, "verb_log": 0, "verbose": -9, "popsize": 12})
+    sigma0 = float(__import__("os").environ.get("SIGMA", "0.3"))  # smaller to continue a result
+    es = cma.CMAEvolutionStrategy(x0, sigma0, {"seed": 1, "verb_log": 0, "verbose": -9, "popsize": 12})
     rng = np.random.default_rng(int(time.time()))
     with Pool(2) as pool:
         best, best_f = x0, None
