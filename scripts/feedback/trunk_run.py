@@ -17,7 +17,7 @@ Environment switches (all off by default): EXACTV=1 CoM velocity from
 MuJoCo instead of differences; FACING=1 deviations in the heading-error
 frame; SEAM=1 the cycle's end-start mismatch spread over the cycle; SYNC=1
 clock reset at touch-downs; CONTROL=steps between actions (5);
-RUN_FOLDER=another tracked run; LEGACY=1 the first measurements' loop (see LEGACY below).
+RUN_FOLDER=another tracked run; CYCLES_JSON=file for the per-trial cycles; LEGACY=1 the first measurements' loop (see LEGACY below).
 """
 
 import sys
@@ -233,6 +233,12 @@ if __name__ == "__main__":
     t0 = time.time()
     import os
     cyc = np.array([simulate(s, gains) for s in starts])
+    if os.environ.get("CYCLES_JSON"):  # per-trial cycles, for plot_run_cycles.py
+        import json
+
+        Path(os.environ["CYCLES_JSON"]).write_text(
+            json.dumps({"noise": noise, "gains": gains, "cycles": cyc.tolist()})
+        )
     print(
         f"gains {gains} noise {noise}: median {np.median(cyc):.2f} cycles, "
         f"20-cycle {np.mean(cyc >= 20) * 100:.0f} %, {time.time() - t0:.1f} s",
