@@ -7,6 +7,7 @@ contact settings. Variants:
   firm:     elliptic, plus stiffer contact (solref 0.01) and friction 1.0.
 
 Track with one:  python scripts/feedback/contact_variant.py VARIANT FOLDER [track options]
+                 (FOLDER gets the run's recipe if it has none)
 Use it later:    VARIANT=elliptic RUN_FOLDER=FOLDER python scripts/feedback/trunk_run.py ...
 """
 
@@ -36,8 +37,15 @@ def apply(name: str) -> None:
 if __name__ == "__main__":
     from terrain_runner.cli import main
 
+    import shutil
+    from pathlib import Path
+
+    folder = Path(sys.argv[2])
+    if not (folder / "recipe.yaml").exists():  # the run's recipe, tracked in FOLDER
+        folder.mkdir(parents=True, exist_ok=True)
+        shutil.copy("skills/run/recipe.yaml", folder / "recipe.yaml")
     apply(sys.argv[1])
-    rc = main(["track", sys.argv[2], *sys.argv[3:]])
+    rc = main(["track", str(folder), *sys.argv[3:]])
     if rc == 0:
         rc = main(["evaluate", sys.argv[2], "--stage", "track"])
     sys.exit(rc)
