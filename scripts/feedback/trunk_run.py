@@ -79,7 +79,6 @@ if EXACT_V:
         _v.append(d.subtree_linvel[0].copy())
     ref_comv = np.array(_v)
 stance_of_step = np.repeat(ref.stance, F)  # 0 right, 1 left
-cyc_dx = ref_com[T] - ref_com[0]
 from terrain_runner.tracking import artifact  # noqa: E402
 
 _arr = artifact.load_tracking(RUN_FOLDER)
@@ -231,7 +230,6 @@ if __name__ == "__main__":
     rng = np.random.default_rng(0)
     starts = _noisy_starts(model, ref, n, rng, noise) if noise > 0 else ref.start_state[None]
     t0 = time.time()
-    import os
     cyc = np.array([simulate(s, gains) for s in starts])
     if os.environ.get("CYCLES_JSON"):  # per-trial cycles, for plot_run_cycles.py
         import json

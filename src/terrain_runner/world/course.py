@@ -733,8 +733,9 @@ def random_course(
     skill drawn uniformly from ``ranges`` with a height drawn uniformly from
     that skill's range (m), separated by flat gaps drawn from ``gap`` (m,
     from one obstacle's far end to the next one's near end; the first gap is
-    the run-up from x = 0). Vault boxes are 0.4 m deep and 1.6 m wide, as in
-    the vault clip; a ledge's platform is the last 2 m before its edge.
+    the run-up from x = 0). Obstacles take their type's default depth and
+    width (:data:`DEFAULT_DEPTH`, :data:`DEFAULT_WIDTH`): the vault clip's
+    0.4 m x 1.6 m box, a ledge platform of 2 m before its edge.
     """
     if not ranges:
         raise CourseError(None, "random_course needs at least one skill")
@@ -759,12 +760,9 @@ def random_course(
         h = round(float(rng.uniform(lo, hi)), 3)
         near = far + float(rng.uniform(*gap))
         kind = TYPE_OF_SKILL[skill]
-        if kind == "step":
-            o = Obstacle("step", round(near, 2), h)
-        elif kind == "vault":
-            o = Obstacle("vault", round(near, 2), h, depth=0.4, width=1.6)
-        else:
-            o = Obstacle("ledge", round(near + 2.0, 2), h, depth=2.0)
+        # a ledge's x is its edge, the far end of its platform
+        x = near + (DEFAULT_DEPTH["ledge"] if kind == "ledge" else 0.0)
+        o = Obstacle(kind, round(x, 2), h)  # the type's default depth and width
         obstacles.append(o)
         far = o.x_max
     text = ", ".join(
