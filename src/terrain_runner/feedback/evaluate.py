@@ -91,6 +91,68 @@ def _interface(out: dict) -> dict:
     return out
 
 
+def _run_quality(loop, ref, states: np.ndarray, ok: np.ndarray) -> dict:
+    """How the surviving runs look: mean joint error against s̃ and speed, at fragment starts.
+
+    ``states``: ``(b, G + 1, nstate)`` at the fragment boundaries. The joint
+    error compares each boundary with the reference at the same phase; the
+    speed is the root's horizontal distance over the run, per second.
+    """
+    from terrain_runner.sim.simulation import split_state
+    from terrain_runner.tracking.metrics import joint_errors
+
+    if not ok.any():
+        return {"mean_joint_error_deg": None, "speed_mps": None}
+    S = states[ok]
+    b, G1, _ = S.shape
+    _, q, _ = split_state(loop.model, S.reshape(b * G1, -1))
+    k = np.arange(G1) % ref.K
+    _, qr, _ = split_state(loop.model, ref.states[k * ref.F])
+    je = np.degrees(joint_errors(q, np.tile(qr, (b, 1))))
+    q = q.reshape(b, G1, -1)
+    dist = np.linalg.norm(q[:, -1, :2] - q[:, 0, :2], axis=1)
+    return {
+        "mean_joint_error_deg": float(je.mean()),
+        "speed_mps": float(np.median(dist / ((G1 - 1) * ref.fragment_duration))),
+    }
+
+
+def reference_speed(loop, ref) -> float:
+    """The reference cycle's horizontal root speed (m/s)."""
+    from terrain_runner.sim.simulation import split_state
+
+    _, q, _ = split_state(loop.model, ref.states[[0, -1]])
+    return float(np.linalg.norm(q[1, :2] - q[0, :2]) / ref.duration)
+
+
+def realtime_factor_1core(folder, starts: np.ndarray, n_fragments: int) -> dict:
+    """Simulated seconds per wall second of the skill's controller, one run at a time, one thread.
+
+    Controller, foresight and physics all count; each start is run alone
+    (batch of one) on one simulation thread.
+    """
+    from terrain_runner.feedback.foresight import ForesightConfig, ForesightController
+
+    skill, _track, model, ref, setup = load_setup(folder)
+    policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
+    loop = make_loop(skill, model, ref, setup, nthread=1)
+    fcfg = setup.foresight_config() or ForesightConfig(enabled=False)
+    ctl = ForesightController(loop, policy, fcfg)
+    sim_s, wall_s, cpu_s = 0.0, 0.0, 0.0
+    for s in starts:
+        st = ctl.run(s[None], n_fragments)
+        sim_s += float(st.survival_steps()[0]) * ref.dt
+        wall_s += st.wall_seconds
+        cpu_s += st.cpu_seconds
+    return {
+        "realtime_factor_1core": sim_s / wall_s,
+        "realtime_runs": len(starts),
+        "realtime_simulated_s": sim_s,
+        "realtime_wall_s": wall_s,
+        "realtime_cpu_s": cpu_s,
+    }
+
+
 def feedback_metrics(
     folder, *, trials: int = 200, seed: int = 0, progress=None, noise_scale: float = 1.0
 ) -> dict:
@@ -98,9 +160,16 @@ def feedback_metrics(
 
     The run succeeds by surviving 20 cycles, pushed in cycles 2-4; a clearing
     skill by its task check (with posture), pushed at a random time of its
-    clip (the push ends before the clip does).
+    clip (the push ends before the clip does). A skill whose recipe sets
+    ``feedback.foresight`` is measured as its controller runs, the law under
+    foresight (closed loop), beside the law alone and the open loop.
     """
     skill, _track, model, ref, setup = load_setup(folder)
+    fcfg = setup.foresight_config()
+    if fcfg is not None and ref.cyclic:
+        return _foresight_metrics(
+            folder, trials=trials, seed=seed, progress=progress, noise_scale=noise_scale
+        )
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = make_loop(skill, model, ref, setup)
     cycle_steps = ref.K * ref.F
@@ -148,3 +217,90 @@ def feedback_metrics(
         out[mode] = res
     out["core_seconds_eval"] = time.process_time() - t0
     return _interface(out)
+
+
+def _foresight_metrics(folder, *, trials: int, seed: int, progress, noise_scale: float) -> dict:
+    """The run's harness for a law under foresight: open loop, law alone, controller."""
+    from tqdm import tqdm
+
+    from terrain_runner.feedback.foresight import ForesightController
+
+    skill, _track, model, ref, setup = load_setup(folder)
+    policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
+    fcfg = setup.foresight_config()
+    loop = make_loop(skill, model, ref, setup)
+    cycle_steps = ref.K * ref.F
+    G = RUN_CYCLES * ref.K
+    rng = np.random.default_rng(seed)
+    noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
+    clean = np.repeat(ref.start_state[None], trials, axis=0)
+    pushes = _pushes(rng, trials, cycle_steps, 4 * cycle_steps)
+    out: dict = {
+        "skill": skill,
+        "stage": "feedback",
+        "trials": trials,
+        "seed": seed,
+        "noise_scale": noise_scale,
+        "cycles_goal": RUN_CYCLES,
+        "controller": {"law": setup.method, "foresight": fcfg.to_dict()},
+    }
+    t0 = time.process_time()
+    M, a_hat = [Mk[None] for Mk in policy.M], policy.a_hat[None]
+    for mode, MM, aa in (("open_loop", None, None), ("law_only", M, a_hat)):
+        ep = loop.simulate(noisy, G, M=MM, a_hat=aa)
+        res = {
+            "start_noise_success": float(ep.survived.mean()),
+            "start_noise_median_cycles": float(np.median(ep.survival_steps() / cycle_steps)),
+        }
+        rates = [
+            float(loop.simulate(clean, G, M=MM, a_hat=aa, push=pushes[f]).survived.mean())
+            for f in PUSH_FORCES
+        ]
+        _push_summary(res, rates)
+        out[mode] = res
+        if progress:
+            progress(f"{mode}: start noise {res['start_noise_success']:.1%}")
+    ctl = ForesightController(loop, policy, fcfg)
+    conditions = [("start noise", noisy, None)] + [
+        (f"push {f:.0f} N", clean, pushes[f]) for f in PUSH_FORCES
+    ]
+    bar = tqdm(
+        total=len(conditions) * G,
+        desc=f"{skill}: law + foresight",
+        unit="fragment",
+        dynamic_ncols=True,
+        disable=progress is None,
+    )
+    res, rates, stats = {}, [], []
+    for i, (name, starts, push) in enumerate(conditions):
+        st = ctl.run(starts, G, push=push, progress=lambda g, _G: bar.update(1))
+        bar.n = (i + 1) * G  # runs that all fell end early
+        bar.refresh()
+        stats.append(st)
+        if push is None:
+            res["start_noise_success"] = float(st.survived.mean())
+            res["start_noise_median_cycles"] = float(np.median(st.survival_steps() / cycle_steps))
+            res.update(_run_quality(loop, ref, st.boundary_states, st.survived))
+        else:
+            rates.append(float(st.survived.mean()))
+        bar.write(f"law + foresight, {name}: {st.survived.mean():.1%} ran {RUN_CYCLES} cycles")
+    bar.close()
+    _push_summary(res, rates)
+    res["physics_per_step"] = float(
+        sum(s.sim_steps for s in stats) / max(sum(s.applied_steps for s in stats), 1)
+    )
+    res["sample_fraction"] = float(
+        sum(s.sampled.sum() for s in stats) / max(sum(s.fragments.sum() for s in stats), 1)
+    )
+    out["closed_loop"] = res
+    out["core_seconds_eval"] = time.process_time() - t0
+    n_rt = min(4, trials)
+    out.update(realtime_factor_1core(folder, noisy[:n_rt], G))
+    out = _interface(out)
+    out["median_cycles"] = res["start_noise_median_cycles"]
+    out["success_rate_noise_law_only"] = out["law_only"]["start_noise_success"]
+    out["median_cycles_law_only"] = out["law_only"]["start_noise_median_cycles"]
+    out["mean_joint_error_deg"] = res["mean_joint_error_deg"]
+    out["speed_mps"] = res["speed_mps"]
+    out["reference_speed_mps"] = reference_speed(loop, ref)
+    return out

@@ -64,8 +64,24 @@ class FeedbackSetup:
     learn: LearnConfig
     control_steps: int | None = None  # None: once per fragment
     grip: bool = False  # vault: the hand-box ball joint (the recipe's feedback.grip)
-    method: str = "cma"  # "cma" (one law per phase, CMA-ES) or "distill" (one per fragment)
+    method: str = "cma"  # "cma" (one law per phase, CMA-ES), "distill" or "guided" (per fragment)
     distill: dict | None = None  # DistillConfig settings for method "distill"
+    guided: dict | None = None  # GuidedLawConfig settings for method "guided"
+    foresight: dict | None = None  # ForesightConfig settings: the law runs under foresight
+
+    @property
+    def per_fragment(self) -> bool:
+        """One law per reference fragment, switched by the clock (distill, guided)."""
+        return self.method in ("distill", "guided")
+
+    def foresight_config(self):
+        """The :class:`~terrain_runner.feedback.foresight.ForesightConfig`, or None (law alone)."""
+        from terrain_runner.feedback.foresight import ForesightConfig
+
+        if self.foresight is None:
+            return None
+        cfg = ForesightConfig.from_dict(self.foresight)
+        return cfg if cfg.enabled else None
 
     def to_dict(self) -> dict:
         return {
@@ -75,6 +91,8 @@ class FeedbackSetup:
             "grip": self.grip,
             "method": self.method,
             "distill": self.distill,
+            "guided": self.guided,
+            "foresight": self.foresight,
         }
 
 
@@ -92,6 +110,8 @@ def setup_for(
     unknown = set(o) - {
         "method",
         "distill",
+        "guided",
+        "foresight",
         "grip",
         "actions",
         "sensors",
@@ -117,8 +137,10 @@ def setup_for(
     if grip and skill != "vault":
         raise InputError(recipe_path, "feedback: grip (the hand-box joint) is for the vault only")
     method = str(o.get("method", "cma"))
-    if method not in ("cma", "distill"):
-        raise InputError(recipe_path, f"feedback: method must be cma or distill, got {method!r}")
+    if method not in ("cma", "distill", "guided"):
+        raise InputError(
+            recipe_path, f"feedback: method must be cma, distill or guided, got {method!r}"
+        )
     distill = dict(o.get("distill") or {})
     try:
         from terrain_runner.feedback.distill import DistillConfig
@@ -126,7 +148,27 @@ def setup_for(
         DistillConfig.from_dict(distill)
     except TypeError as e:
         raise InputError(recipe_path, f"feedback: distill: {e}") from None
-    return FeedbackSetup(structure, learn, None if cs is None else int(cs), grip, method, distill)
+    guided = dict(o.get("guided") or {})
+    foresight = o.get("foresight")
+    try:
+        from terrain_runner.feedback.foresight import ForesightConfig
+        from terrain_runner.feedback.guided_law import GuidedLawConfig
+
+        GuidedLawConfig.from_dict(guided)
+        if foresight is not None:
+            ForesightConfig.from_dict(foresight)
+    except (TypeError, ValueError) as e:
+        raise InputError(recipe_path, f"feedback: {e}") from None
+    return FeedbackSetup(
+        structure,
+        learn,
+        None if cs is None else int(cs),
+        grip,
+        method,
+        distill,
+        guided,
+        None if foresight is None else dict(foresight),
+    )
 
 
 def with_learn(setup: FeedbackSetup, **changes) -> FeedbackSetup:

@@ -38,7 +38,11 @@ POLICY_FILE = "feedback.npz"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("skill", help="skill name (run) or a skill folder")
-    p.add_argument("--generations", type=int, help="stop after this many more generations")
+    p.add_argument(
+        "--generations",
+        type=int,
+        help="stop after this many more CMA-ES generations (method guided: rounds)",
+    )
     p.add_argument("--threads", type=int, help="simulation threads (default: all cores)")
     p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -92,7 +96,7 @@ def load_setup(folder: Path):
         from terrain_runner.feedback.clearing import clearing_reference
 
         ref = clearing_reference(folder, F=F, dt=model.opt.timestep)
-    if setup.method == "distill":  # one law per reference fragment, switched by the clock
+    if setup.per_fragment:  # one law per reference fragment, switched by the clock
         import dataclasses
 
         from terrain_runner.feedback.distill import time_varying
@@ -107,7 +111,7 @@ def make_loop(skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *
     from terrain_runner.feedback.clearing import ALLOWED, FALL_HEIGHT
     from terrain_runner.feedback.phases import detector_for
 
-    if setup.method == "distill":
+    if setup.per_fragment:
         from terrain_runner.feedback.phases import ClockPhases
 
         kw = {"phases": ClockPhases(ref.phase)}
@@ -219,11 +223,91 @@ def run_distill(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args
     return 0
 
 
+def run_guided(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args) -> int:
+    """``feedback`` with method "guided": rounds of look-ahead labels around the law, refitted.
+
+    Checkpoints after every round (``guided_checkpoint.npz``) and resumes from
+    it; the law is the one the foresight controller runs around.
+    """
+    from terrain_runner.feedback.guided_law import CHECKPOINT, GuidedLaw, GuidedLawConfig
+
+    cfg = GuidedLawConfig.from_dict(setup.guided)
+    loop = make_loop(skill, model, ref, setup, nthread=args.threads)
+    learner = GuidedLaw(loop, ref.start_state, cfg)
+    checkpoint = folder / CHECKPOINT
+    if args.fresh:
+        checkpoint.unlink(missing_ok=True)
+    resumed = learner.load(checkpoint)
+    stop_at = (
+        cfg.rounds
+        if args.generations is None
+        else min(cfg.rounds, learner.round + args.generations)
+    )
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=cfg.rounds * cfg.fragments,
+            initial=learner.round * cfg.fragments,
+            desc=f"guided {skill}",
+            unit="fragment",
+            dynamic_ncols=True,
+        )
+        if resumed:
+            bar.write(f"resumed from {checkpoint} at round {learner.round}")
+    t_wall = time.perf_counter()
+    while learner.round < stop_at:
+        r = learner.round
+        rec = learner.step(tick=(lambda: bar.update(1)) if bar is not None else None)
+        learner.save(checkpoint)
+        if bar is not None:
+            bar.n = (r + 1) * cfg.fragments
+            bar.set_postfix(law_cycles=f"{rec['law_alone_median_cycles']:.2f}")
+            bar.refresh()
+        else:
+            print(
+                f"round {rec['round']}: {rec['labels']} labels, the law alone runs a median "
+                f"{rec['law_alone_median_cycles']:.2f} cycles, {rec['core_seconds']:.0f} core-s",
+                flush=True,
+            )
+    if bar is not None:
+        bar.close()
+    learner.policy.save(folder / POLICY_FILE)
+    entry = {
+        "complete": learner.done,
+        "method": "guided",
+        "config": {**setup.to_dict(), "guided": cfg.to_dict()},
+        "provenance": {
+            "terrain_runner": __version__,
+            "mujoco": mujoco.__version__,
+            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "command": f"terrain-runner feedback {skill}",
+            "history": learner.history,
+        },
+        "compute": {
+            "core_seconds": learner.core_seconds,
+            "wall_seconds_this_run": time.perf_counter() - t_wall,
+            "sim_steps": learner.sim_steps,
+            "machine": f"{platform.machine()} {os.cpu_count()} cpus",
+        },
+    }
+    artifact.write_stage(folder, "feedback", entry)
+    state = "complete" if learner.done else f"partial, round {learner.round}/{cfg.rounds}"
+    print(
+        f"{skill}: guided law {state} ({learner.round} rounds, {learner.core_seconds:.0f} core-s); "
+        f"wrote {folder / POLICY_FILE}"
+    )
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     folder = skill_folder(args.skill)
     skill, track, model, ref, setup = load_setup(folder)
     if setup.method == "distill":
         return run_distill(folder, skill, model, ref, setup, args)
+    if setup.method == "guided":
+        return run_guided(folder, skill, model, ref, setup, args)
     loop, targets, learner = make_learner(folder, skill, model, ref, setup, nthread=args.threads)
     resumed = False
     if args.fresh:

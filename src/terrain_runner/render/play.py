@@ -709,7 +709,7 @@ def _held(q: np.ndarray) -> np.ndarray:
 
 def run_feedback(args: argparse.Namespace) -> int:
     """Simulate a skill's feedback policy (closed loop) and its open loop from one start."""
-    from terrain_runner.feedback.closedloop import perturb_states
+    from terrain_runner.feedback.closedloop import Push, perturb_states
     from terrain_runner.feedback.policy import FeedbackPolicy
     from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop, require_policy
 
@@ -732,6 +732,14 @@ def run_feedback(args: argparse.Namespace) -> int:
     push = _push(args, ref, G)
     ep = loop.simulate(start2, G, M=M, a_hat=a_hat, push=push, record_steps=True)
     q = ep.steps["qpos"]
+    fcfg = setup.foresight_config()
+    if fcfg is not None:  # the skill's controller: the law under foresight
+        from terrain_runner.feedback.foresight import ForesightController
+
+        one = None if push is None else Push(push.start[1:], push.force[1:], push.steps)
+        st = ForesightController(loop, policy, fcfg).run(start, G, push=one, record_qpos=True)
+        q = np.stack([q[0], st.qpos[0]])
+        ep.fall_step[1] = st.fall_step[0]
     q = np.concatenate([np.repeat(start2[:, None, 1 : 1 + model.nq], 1, axis=1), q], axis=1)
     dt = ref.dt
     closed, opened = _held(q[1]), _held(q[0])
