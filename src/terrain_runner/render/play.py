@@ -783,6 +783,7 @@ def run_feedback(args: argparse.Namespace) -> int:
             "push_n": args.push,
             "push_at_s": args.push_at if push is not None else None,
             "push_dir_deg": args.push_dir if push is not None else None,
+            "controller": "law" if fcfg is None else {"law + foresight": fcfg.to_dict()},
             "closed_loop_fell_at_s": fell[1],
             "open_loop_fell_at_s": fell[0],
             "video": args.video,
