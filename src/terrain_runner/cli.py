@@ -17,6 +17,10 @@ from terrain_runner.errors import TerrainRunnerError
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": (
+        "terrain_runner.render.demo",
+        "what works: the jump, vault and drop-roll under their feedback, to an mp4 and a report",
+    ),
     "play": (
         "terrain_runner.render.play",
         "play a clip (or simulate it) and write an mp4 and a strip",
