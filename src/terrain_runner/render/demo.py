@@ -271,7 +271,7 @@ def render_skill(
 def compose_rows(rows: list[list[np.ndarray]], titles: list[str], *, crop: float) -> np.ndarray:
     """One labelled strip row per skill, stacked (rows padded to one width)."""
     strips = [
-        _label(compose_strip(t, crop=crop), s, scale=0.8) for t, s in zip(rows, titles, strict=True)
+        _label(compose_strip(t, crop=crop), s, scale=1.2) for t, s in zip(rows, titles, strict=True)
     ]
     w = max(s.shape[1] for s in strips)
     gap = 4
