@@ -1,71 +1,72 @@
 """What the balanced run does before it falls (a measurement).
 
 1. From the clean start, every 0.2 s: the deviation from the reference of
-   root height, CoM-free root velocity, and pelvis roll/pitch/yaw.
+   root height, root velocity, and pelvis roll/pitch/yaw.
 2. Each group of balance gains alone, from the clean start: cycles survived
    and the pelvis orientation after one cycle (the open loop is at the
    reference's own end state there).
 
+The balance is :mod:`terrain_runner.feedback.balance` (the fixed loop). The
+first loop's trace in docs/feedback.md ran with ``LEGACY=1`` in the scripts
+of commit 65c3cab.
+
 Usage: python scripts/feedback/trunk_trace.py RESULT.json
-  e.g. python scripts/feedback/trunk_trace.py scripts/feedback/results/trunk_cma_world.json
+  e.g. python scripts/feedback/trunk_trace.py scripts/feedback/results/trunk_cma_v2.json
 """
 
 import json
 import sys
 from pathlib import Path
 
-import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation as R
 
-sys.path.insert(0, str(Path(__file__).parent))
-gains_file = sys.argv[1]
-sys.argv = sys.argv[:1]
-import trunk_run as tr  # noqa: E402
+from terrain_runner.feedback.balance import (
+    BalanceGains,
+    balance_reference,
+    cycles_survived,
+    simulate_balance,
+)
+from terrain_runner.feedback.train import load_setup
 
-G = np.array(json.loads(Path(gains_file).read_text())["best"])
-_step = mujoco.mj_step
-record = {"trace": False, "n": 0, "end": None}
-
-
-def logged_step(m, d):
-    _step(m, d)
-    record["n"] += 1
-    n = record["n"]
-    t = n % tr.T
-    e = R.from_quat(tr.q_xyzw(d.qpos[3:7])).as_euler("xyz", degrees=True)
-    if n == tr.T:
-        record["end"] = e
-    if record["trace"] and t % 100 == 0:
-        er = tr.ref_pel[t].as_euler("xyz", degrees=True)
-        rs = tr.ref.states[t]
-        rv = rs[1 + m.nq : 1 + m.nq + 3]
-        v = d.qvel[:3]
-        de = e - er
-        print(
-            f"{n * tr.dt:5.2f} s  dz {d.qpos[2] - rs[3]:+.3f} m  dv ({v[0] - rv[0]:+.2f}, "
-            f"{v[1] - rv[1]:+.2f}, {v[2] - rv[2]:+.2f}) m/s  d(roll, pitch, yaw) "
-            f"({de[0]:+5.1f}, {de[1]:+5.1f}, {de[2]:+5.1f}) deg"
-        )
+_, _, model, ref, _ = load_setup(Path("skills/run"))
+bref = balance_reference(model, ref)
+T, G, nq = bref.T, 20 * ref.K, model.nq
 
 
-tr.mujoco.mj_step = logged_step
-record["trace"] = True
-print(f"survived {tr.simulate(tr.ref.start_state, G):.2f} cycles")
-record["trace"] = False
+def euler(q_wxyz):
+    return R.from_quat(np.asarray(q_wxyz)[..., [1, 2, 3, 0]]).as_euler("xyz", degrees=True)
+
+
+def run(gains):
+    fall, steps = simulate_balance(model, bref, gains, ref.start_state[None], G, return_steps=True)
+    return cycles_survived(fall, G, bref)[0], steps["qpos"][0], steps["qvel"][0]
+
+
+g = BalanceGains.from_vector(json.loads(Path(sys.argv[1]).read_text())["best"])
+c, qpos, qvel = run(g)
+for n in range(100, int(c * T), 100):  # after n steps
+    t = n % T
+    rs = ref.states[t]
+    de = euler(qpos[n - 1, 3:7]) - euler(bref.pelvis_quat[t])
+    dv = qvel[n - 1, :3] - rs[1 + nq : 1 + nq + 3]
+    print(
+        f"{n * bref.dt:5.2f} s  dz {qpos[n - 1, 2] - rs[3]:+.3f} m  dv ({dv[0]:+.2f}, {dv[1]:+.2f}, "
+        f"{dv[2]:+.2f}) m/s  d(roll, pitch, yaw) ({de[0]:+5.1f}, {de[1]:+5.1f}, {de[2]:+5.1f}) deg"
+    )
+print(f"survived {c:.2f} cycles")
 groups = {
-    "all": range(len(G)),
-    "none": [],
-    "trunk (stance hip)": [0, 1, 2],
-    "swing hip in the world": [3],
-    "foot placement": [4, 5, 6, 7],
-    "chest": [8],
-    "lean": [9],
-    "knee and ankle": [10, 11, 12, 13],
+    "all": BalanceGains.names(),
+    "none": (),
+    "trunk (stance hip)": ("k_roll", "k_pitch", "k_yaw"),
+    "swing hip in the world": ("k_swing",),
+    "foot placement": ("cd_x", "cv_x", "cd_y", "cv_y"),
+    "chest": ("k_chest",),
+    "lean": ("lean_v",),
+    "knee and ankle": ("knee_z", "knee_vz", "ankle_vx", "ankle_vy", "ankle_z", "ankle_vz"),
 }
-for name, idx in groups.items():
-    g = np.zeros_like(G)
-    g[list(idx)] = G[list(idx)]
-    record["n"] = 0
-    c = tr.simulate(tr.ref.start_state, g)
-    print(f"{name:24s} {c:5.2f} cycles; pelvis (roll, pitch, yaw) after one cycle {np.round(record['end'], 1)} deg")
+for name, keep in groups.items():
+    c, qpos, _ = run(BalanceGains(**{k: getattr(g, k) for k in keep}))
+    print(
+        f"{name:24s} {c:5.2f} cycles; pelvis (roll, pitch, yaw) after one cycle {np.round(euler(qpos[T - 1, 3:7]), 1)} deg"
+    )
