@@ -10,13 +10,20 @@ Usage: python scripts/feedback/close_cycle.py SKILL_FOLDER GENERATIONS OUT.npz [
   e.g. python scripts/feedback/close_cycle.py skills/run 500 /tmp/closed_run.npz
 """
 
-import sys, time, dataclasses
-import numpy as np, mujoco, cma
+import dataclasses
+import sys
+import time
 from pathlib import Path
-from terrain_runner.feedback.train import load_setup, make_loop
+
+import cma
+import mujoco
+import numpy as np
+
 from terrain_runner.feedback.closedloop import ClosedLoop
 from terrain_runner.feedback.policy import delta_ctrl_batch
 from terrain_runner.feedback.skills import DEFAULT_STRUCTURES
+from terrain_runner.feedback.train import load_setup
+from terrain_runner.sim.rollout import BatchRollout
 
 folder = Path(sys.argv[1])
 gens = int(sys.argv[2])
@@ -80,8 +87,6 @@ ctrl = ref.ctrl.copy()
 for k in range(K):
     da = delta_ctrl_batch(S, Z, best[k][None], np.zeros((1, S.n(0))), 0, left[k : k + 1], model.nu)
     ctrl[k] += da[0]
-from terrain_runner.sim.rollout import BatchRollout
-
 res = BatchRollout(model).rollout(x0[None], ctrl.reshape(1, K * F, -1))
 t = x0[0] + ref.dt * np.arange(K * F + 1)
 states = np.concatenate(

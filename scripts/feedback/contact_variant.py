@@ -35,10 +35,10 @@ def apply(name: str) -> None:
 
 
 if __name__ == "__main__":
-    from terrain_runner.cli import main
-
     import shutil
     from pathlib import Path
+
+    from terrain_runner.cli import main
 
     folder = Path(sys.argv[2])
     if not (folder / "recipe.yaml").exists():  # the run's recipe, tracked in FOLDER

@@ -14,15 +14,21 @@ Usage: [REF=cycle.npz] python scripts/feedback/lqr_run.py C R ITERS NOISE [EXTRA
   e.g. python scripts/feedback/lqr_run.py 50 10 3 1.0 stance_knee,stance_ankle
 """
 
-import sys, time
-import numpy as np, mujoco
+import dataclasses
+import os
+import sys
+import time
 from pathlib import Path
-from terrain_runner.feedback.train import load_setup
+
+import mujoco
+import numpy as np
+
+from terrain_runner.character import skeleton
 from terrain_runner.feedback.evaluate import _noisy_starts
 from terrain_runner.feedback.policy import delta_ctrl_batch
-from terrain_runner.sim.rollout import BatchRollout
+from terrain_runner.feedback.train import load_setup
 from terrain_runner.sim.features import contact_sensor_slice
-from terrain_runner.character import skeleton
+from terrain_runner.sim.rollout import BatchRollout
 
 folder = Path("skills/run")
 NS = float(sys.argv[4]) if len(sys.argv) > 4 else 1.0
@@ -30,17 +36,15 @@ c = int(sys.argv[1])
 rr = float(sys.argv[2])
 iters = int(sys.argv[3]) if len(sys.argv) > 3 else 4
 skill, track, model, ref, setup = load_setup(folder)
-import os, dataclasses
 
 if os.environ.get("REF"):  # a reference cycle of its own: an npz with ctrl (K, F, nu) and states
     with np.load(os.environ["REF"], allow_pickle=False) as z:
         ref = dataclasses.replace(ref, ctrl=z["ctrl"], states=z["states"])
 S = setup.structure
-import dataclasses as _dc
 
 EXTRA = tuple(a for a in (sys.argv[5].split(",") if len(sys.argv) > 5 else []) if a)
 if EXTRA:
-    S = _dc.replace(S, actions=S.actions + EXTRA)
+    S = dataclasses.replace(S, actions=S.actions + EXTRA)
 K, F = ref.K, ref.F
 T = K * F
 J = T // c
@@ -163,7 +167,9 @@ for it in range(iters):
     datas.append(d)
     A, B = fit(datas, 1e-2)
     Ks = lqr(A, B, q, rr)
-    policy = lambda x, j, Ks=Ks: -(x @ Ks[j][:, :-1].T + Ks[j][:, -1])
+    def policy(x, j, Ks=Ks):
+        return -(x @ Ks[j][:, :-1].T + Ks[j][:, -1])
+
     _, cyc = run(policy, 100, 20 * J, 0, 0)
     print(
         f"iter {it}: data median {np.median(s):.2f} cyc; LQR success {np.mean(cyc >= 20):.2f} median {np.median(cyc):.2f} mean {cyc.mean():.2f} gain max {max(np.abs(k).max() for k in Ks):.1f} core-s {time.process_time() - t0:.0f}",

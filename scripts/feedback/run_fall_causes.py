@@ -1,9 +1,11 @@
-import numpy as np
-from pathlib import Path
 from collections import Counter
-from terrain_runner.feedback.train import load_setup, make_loop
-from terrain_runner.feedback.evaluate import _noisy_starts
+from pathlib import Path
+
+import numpy as np
+
 from terrain_runner.character import skeleton
+from terrain_runner.feedback.evaluate import _noisy_starts
+from terrain_runner.feedback.train import load_setup, make_loop
 
 skill, track, model, ref, setup = load_setup(Path("skills/run"))
 loop = make_loop(skill, model, ref, setup)

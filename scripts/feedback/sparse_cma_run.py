@@ -12,14 +12,18 @@ Usage: python scripts/feedback/sparse_cma_run.py C NOISE H GENERATIONS
   e.g. python scripts/feedback/sparse_cma_run.py 10 0.5 3 150
 """
 
-import sys, time, dataclasses
-import numpy as np, cma
+import dataclasses
+import sys
+import time
 from pathlib import Path
-from terrain_runner.feedback.train import load_setup
+
+import cma
+import numpy as np
+
 from terrain_runner.feedback.closedloop import ClosedLoop
 from terrain_runner.feedback.evaluate import _noisy_starts
 from terrain_runner.feedback.skills import DEFAULT_STRUCTURES
-from terrain_runner.feedback.clearing import ALLOWED
+from terrain_runner.feedback.train import load_setup
 
 c = int(sys.argv[1])
 NS = float(sys.argv[2])

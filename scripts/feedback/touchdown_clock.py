@@ -10,14 +10,17 @@ Usage: python scripts/feedback/touchdown_clock.py C WINDOW NOISE
   e.g. python scripts/feedback/touchdown_clock.py 10 75 1.0
 """
 
-import sys, time
-import numpy as np
+import sys
+import time
 from pathlib import Path
-from terrain_runner.feedback.train import load_setup
-from terrain_runner.feedback.evaluate import _noisy_starts
-from terrain_runner.sim.rollout import BatchRollout
-from terrain_runner.sim.features import contact_sensor_slice
+
+import numpy as np
+
 from terrain_runner.character import skeleton
+from terrain_runner.feedback.evaluate import _noisy_starts
+from terrain_runner.feedback.train import load_setup
+from terrain_runner.sim.features import contact_sensor_slice
+from terrain_runner.sim.rollout import BatchRollout
 from terrain_runner.tracking import artifact
 
 folder = Path("skills/run")
