@@ -123,7 +123,8 @@ def test_balance_beats_open_loop(run, v2):
     G = 5 * ref.K
     open_loop = cycles_survived(simulate_balance(model, bref, BalanceGains(), starts, G), G, bref)
     balanced = cycles_survived(simulate_balance(model, bref, v2, starts, G), G, bref)
-    # measured: open loop 1.3-2.3 cycles, mean 1.6; balance mean 3.7
+    # measured: open loop 1.40-1.88 cycles, mean 1.54; v2 mean 3.82. Broken laws fail
+    # here: cd_y's sign flipped 1.93, the swing hip not held in the world 2.21.
     assert open_loop.mean() < 2.5
     assert balanced.mean() > open_loop.mean() + 1.0
     # batched equals one at a time, bit for bit
