@@ -93,13 +93,15 @@ def run_setup(model):
 
 
 def test_open_loop_closed_loop_sim_is_the_stored_reference(model, run_setup):
-    """With no feedback, the closed-loop simulator replays ã exactly as tracking stored it."""
+    """With no feedback, the closed-loop simulator replays ã exactly as tracking stored it
+    (on the recorded engine version; within artifact.REPLAY_RTOL on another one)."""
     ref, loop = run_setup
     ep = loop.simulate(ref.start_state[None], ref.K)
     arrays = artifact.load_tracking(RUN_DIR)
     i0 = int(round((ref.start_state[0] - arrays["start_state"][0]) / ref.fragment_duration))
     stored = arrays["frame_states"][i0 : i0 + ref.K + 1, 1:4]
-    np.testing.assert_array_equal(ep.boundary[0], stored)
+    track = artifact.read_skill_json(RUN_DIR)["stages"]["track"]
+    artifact.replay_rule(track).assert_close(ep.boundary[0], stored)
     # a zero policy is open loop
     zero = FeedbackPolicy.zero(RUN)
     ep0 = loop.simulate(ref.start_state[None], ref.K, M=[zero.M[0][None]], a_hat=zero.a_hat[None])

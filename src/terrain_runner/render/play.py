@@ -263,9 +263,13 @@ class SkillPlayback:
       contacts: ``(S, nbody)`` 1 where a body touches the world, for ``qpos``.
       ref_qpos: ``(S, nq)`` the clip on the same grid.
       replayed: whether ``qpos`` comes from a fresh replay of the controls.
-      replay_matches: with a replay, whether it is bit-identical to ``sim_qpos``
-        (and ``sim_contacts``); else None.
+      replay_matches: with a replay, whether it reproduces ``sim_qpos`` (and
+        ``sim_contacts``): bit for bit on the MuJoCo version the skill records,
+        within :data:`~terrain_runner.tracking.artifact.REPLAY_RTOL` on another
+        (:func:`~terrain_runner.tracking.artifact.replay_rule`); else None.
       replay_max_diff: with a replay, ``max |qpos - sim_qpos|``; else None.
+      replay_note: with a replay on another engine version, the one-line note
+        saying so; else None.
     """
 
     skill: str
@@ -278,6 +282,7 @@ class SkillPlayback:
     replayed: bool = False
     replay_matches: bool | None = None
     replay_max_diff: float | None = None
+    replay_note: str | None = None
 
     @property
     def duration(self) -> float:
@@ -390,7 +395,8 @@ def load_skill_playback(folder: str | os.PathLike, *, replay: bool = False) -> S
         raise SkillError(npz, f"the replay has {len(rep.qpos)} steps, sim_qpos {S}")
     with np.errstate(invalid="ignore"):
         diff = float(np.nanmax(np.abs(rep.qpos - sim_q)))
-    matches = bool(np.array_equal(rep.qpos, sim_q) and np.array_equal(rep.contacts, contacts))
+    rule = artifact.replay_rule(doc["stages"]["track"])
+    matches = rule.close(rep.qpos, sim_q) and bool(np.array_equal(rep.contacts, contacts))
     return SkillPlayback(
         skill=pb.skill,
         folder=folder,
@@ -402,6 +408,7 @@ def load_skill_playback(folder: str | os.PathLike, *, replay: bool = False) -> S
         replayed=True,
         replay_matches=matches,
         replay_max_diff=diff,
+        replay_note=rule.note,
     )
 
 
@@ -645,7 +652,14 @@ def run_skill(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     if pb.replayed:
         steps = len(pb.qpos) - 1
-        if pb.replay_matches:
+        if pb.replay_note:
+            print(pb.replay_note, file=sys.stderr)
+        if pb.replay_matches and pb.replay_note:
+            verdict = (
+                f"within tolerance of the stored sim_qpos (max |dq| = {pb.replay_max_diff:.3g}), "
+                "same contacts"
+            )
+        elif pb.replay_matches:
             verdict = "bit-identical to the stored sim_qpos and sim_contacts"
         else:
             verdict = f"DIFFERS from the stored sim_qpos (max |dq| = {pb.replay_max_diff:.3g})"
@@ -686,6 +700,8 @@ def run_skill(args: argparse.Namespace) -> int:
             "simulated": True,
             "replayed": pb.replayed,
             "replay_matches": pb.replay_matches,
+            "replay_exact": None if not pb.replayed else pb.replay_note is None,
+            "replay_max_diff": pb.replay_max_diff,
             "fell": fell_at is not None,
             "fell_at_s": fell_at,
             "max_root_drift_m": float(drift.max()),

@@ -23,7 +23,9 @@
 
 The replay simulates fragment by fragment from ``frame_states[0]`` with the
 solver warm-start zeroed at each fragment start, exactly as SAMCON did, so
-it reproduces ``sim_qpos`` bit for bit.
+on the MuJoCo version the stage recorded (``provenance.mujoco``) it
+reproduces ``sim_qpos`` bit for bit. On another version the floating-point
+order differs; :func:`replay_rule` says how a replay is compared there.
 """
 
 from __future__ import annotations
@@ -44,6 +46,70 @@ from terrain_runner.sim.simulation import split_state
 FORMAT_VERSION = 1
 TRACK_FILE = "tracking.npz"
 SKILL_FILE = "skill.json"
+
+#: Tolerance of a replay on a MuJoCo version other than the one the artifact
+#: records: ``|replayed - stored| <= REPLAY_RTOL * (1 + |stored|)`` for every
+#: state element (relative, with an absolute floor of the same size near 0).
+#: Across 4.0.1 -> 4.1.0 the committed skills differ by at most ~4e-12.
+REPLAY_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class ReplayRule:
+    """How a replay of a stored artifact is compared with what it stored.
+
+    On the engine version the artifact records (or when it records none) the
+    comparison is exact, bit for bit. On any other version it is within
+    :data:`REPLAY_RTOL` relative (see there), and :attr:`note` says so in one line.
+    Integer records such as contacts are compared exactly in both cases.
+    """
+
+    recorded: str | None  # provenance.mujoco of the stage, None if absent
+    running: str  # mujoco.__version__
+
+    @property
+    def exact(self) -> bool:
+        return self.recorded is None or self.recorded == self.running
+
+    @property
+    def rtol(self) -> float:
+        return 0.0 if self.exact else REPLAY_RTOL
+
+    @property
+    def note(self) -> str | None:
+        if self.exact:
+            return None
+        return (
+            f"note: recorded with mujoco {self.recorded}, replayed on {self.running}: "
+            f"compared within {REPLAY_RTOL:g} relative, not bit for bit"
+        )
+
+    def close(self, actual, stored) -> bool:
+        """Whether ``actual`` reproduces ``stored`` under this rule (same shapes, NaNs equal)."""
+        a, b = np.asarray(actual), np.asarray(stored)
+        if a.shape != b.shape:
+            return False
+        if self.exact:
+            return bool(np.array_equal(a, b, equal_nan=True))
+        return bool(np.allclose(a, b, rtol=REPLAY_RTOL, atol=REPLAY_RTOL, equal_nan=True))
+
+    def assert_close(self, actual, stored, err_msg: str = "") -> None:
+        """:func:`numpy.testing` assertion of :meth:`close` (for tests)."""
+        if self.exact:
+            np.testing.assert_array_equal(actual, stored, err_msg=err_msg)
+        else:
+            np.testing.assert_allclose(
+                actual, stored, rtol=REPLAY_RTOL, atol=REPLAY_RTOL, err_msg=err_msg
+            )
+
+
+def replay_rule(entry: dict | None) -> ReplayRule:
+    """The :class:`ReplayRule` for a ``skill.json`` stage entry (its ``provenance.mujoco``)."""
+    prov = entry.get("provenance") if isinstance(entry, dict) else None
+    recorded = prov.get("mujoco") if isinstance(prov, dict) else None
+    return ReplayRule(
+        recorded=None if recorded is None else str(recorded), running=mujoco.__version__
+    )
 
 
 @dataclass(frozen=True)

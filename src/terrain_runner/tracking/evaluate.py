@@ -35,13 +35,19 @@ def track_metrics(
     *,
     cycle_fragments: int | None = None,
     course: str = "flat",
+    rule: artifact.ReplayRule | None = None,
 ) -> dict:
-    """Metrics of a tracking artifact, from a fresh replay of its controls."""
+    """Metrics of a tracking artifact, from a fresh replay of its controls.
+
+    ``replay_matches_artifact`` compares the replay with ``sim_qpos`` under
+    ``rule`` (default: exact, as for an artifact just made on this engine).
+    """
     F = fragment_steps
+    rule = rule or artifact.ReplayRule(recorded=None, running=mujoco.__version__)
     rep = artifact.replay(model, arrays["start_state"], arrays["ctrl"], F)
     ref_q = arrays["ref_qpos"]
     out = tracking_errors(rep.qpos, ref_q, dt=dt)
-    out["replay_matches_artifact"] = bool(np.array_equal(rep.qpos, arrays["sim_qpos"]))
+    out["replay_matches_artifact"] = rule.close(rep.qpos, arrays["sim_qpos"])
     com_ref = forward_kinematics(ref_q[::5], fps=1.0 / (5 * dt)).com
     out["max_com_error_m"] = float(np.linalg.norm(rep.com[::5] - com_ref, axis=1).max())
     out.update(contact_timing(ref_q, dt, rep.contacts))
@@ -326,6 +332,9 @@ def run(args: argparse.Namespace) -> int:
     F = int(round(cfg["samcon"]["fragment_duration"] / model.opt.timestep))
     recipe_path = folder / "recipe.yaml"
     skill = load_recipe(recipe_path).skill if recipe_path.is_file() else folder.name
+    rule = artifact.replay_rule(entry)
+    if rule.note:
+        print(rule.note)
     metrics = track_metrics(
         skill,
         model,
@@ -334,6 +343,7 @@ def run(args: argparse.Namespace) -> int:
         F,
         cycle_fragments=entry["provenance"].get("cycle_fragments"),
         course=cfg["course"],
+        rule=rule,
     )
     # the measured result is the skill's record of this stage
     artifact.write_stage(folder, "track", {**entry, "metrics": metrics})
