@@ -322,13 +322,11 @@ def finish(
 
 
 def _plot(path: Path, history: list[dict], skill: str) -> None:
-    try:
-        import matplotlib
+    import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     if not history:
         return
     g = [h["generation"] for h in history]

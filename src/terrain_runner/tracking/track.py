@@ -224,13 +224,11 @@ def _sha256(path: str) -> str | None:
 
 def _plot_costs(path: Path, samcon: Samcon, skill: str) -> None:
     """Cost of the best saved sample per fragment, one line per pass."""
-    try:
-        import matplotlib
+    import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:  # plots are an optional extra
-        return
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(7, 3.2), dpi=110)
     t = (np.arange(samcon.K) + 1) * samcon.ref.fragment_duration
     for h in samcon.history:
