@@ -521,3 +521,31 @@ def test_play_skill_folder_replay_reports_a_mismatch(skill_folder, tmp_path, cap
     assert main(["play", str(folder), "--replay", "--json", str(tmp_path / "r.json")]) == 1
     assert "DIFFERS" in capsys.readouterr().err
     assert json.loads((tmp_path / "r.json").read_text())["replay_matches"] is False
+
+
+def test_play_replay_on_another_engine_version_compares_within_tolerance(
+    skill_folder, tmp_path, capsys
+):
+    """Recorded on another MuJoCo: one note line, rounding-size differences pass, exit 0."""
+    import shutil
+
+    from terrain_runner.tracking import artifact
+
+    folder = tmp_path / "walk"
+    shutil.copytree(skill_folder[0], folder)
+    arrays = artifact.load_tracking(folder)
+    arrays["sim_qpos"][-1, 0] += 1e-13  # what another version's rounding gives
+    artifact.save_tracking(folder, arrays)
+    artifact.write_stage(
+        folder, "track", {"config": {"course": "flat"}, "provenance": {"mujoco": "0.0.1"}}
+    )
+    out = tmp_path / "r.json"
+    assert main(["play", str(folder), "--replay", "--json", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "recorded with mujoco 0.0.1" in err and "within tolerance" in err
+    report = json.loads(out.read_text())
+    assert report["replay_matches"] is True and report["replay_exact"] is False
+    arrays["sim_qpos"][-1, 0] += 1e-6  # a real difference still fails
+    artifact.save_tracking(folder, arrays)
+    assert main(["play", str(folder), "--replay", "--json", str(out)]) == 1
+    assert "DIFFERS" in capsys.readouterr().err
