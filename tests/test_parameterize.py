@@ -275,14 +275,17 @@ def test_evaluate_parameterize_writes_the_interface_keys(tmp_path):
         "--json",
         str(out),
     ]
+    record = (folder / "skill.json").read_text()
     assert main(args) == 0
+    assert (folder / "skill.json").read_text() == record  # measuring records nothing
+    assert not (folder / "coverage.png").exists()  # the plot goes beside the JSON
+    assert (tmp_path / "p.png").is_file()
     r = json.loads(out.read_text())
     assert r["range"] == [0.1, 0.7] and r["trials"] == 20
     assert {"grid_success_rate", "core_seconds"} <= set(r)
     assert len(r["grid"]) == 13 and not any(p["centre"] for p in r["grid"])
     assert 0 < r["grid_success_rate"] < 0.5  # the 0.31 m jump alone fails at 0.6-0.7 m
     assert r["reach"]["first_fail_above"] <= 0.5
-    assert (folder / "coverage.png").is_file()
     assert main(args[:-4] + ["--trials", "5"]) == 2  # fewer than 20 a point is refused
 
 

@@ -47,5 +47,5 @@ if __name__ == "__main__":
     apply(sys.argv[1])
     rc = main(["track", str(folder), *sys.argv[3:]])
     if rc == 0:
-        rc = main(["evaluate", sys.argv[2], "--stage", "track"])
+        rc = main(["evaluate", sys.argv[2], "--stage", "track", "--record"])
     sys.exit(rc)

@@ -4,6 +4,12 @@ The stored controls ã are simulated from the stored start state in a fresh
 model and compared with the clip: joint and root errors, drift, CoM error,
 contact timing, task success, and for the run the open-loop cycles and the
 cycle closure.
+
+Measuring changes nothing in the skill folder: ``evaluate`` prints its
+metrics and writes them (and plots) only where ``--json``/``--plot`` say.
+``--record`` is the one way it writes into the skill folder: the metrics
+into ``skill.json`` as the stage's record (and, for parameterize,
+``coverage.png``).
 """
 
 from __future__ import annotations
@@ -210,11 +216,41 @@ def open_loop_cycles(model, state: np.ndarray, cycle_ctrl: np.ndarray, F: int) -
 
 STAGES = ("track", "feedback", "parameterize")
 
+#: One line per stage, for ``--help``.
+STAGE_HELP = {
+    "track": "replay the SAMCON open-loop controls and measure them against the clip",
+    "feedback": "the robustness harness: open loop against closed loop, noisy starts, pushes",
+    "parameterize": "the height family on a 0.05 m grid of obstacle heights, and its coverage plot",
+}
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = (
+        "stages:\n"
+        + "\n".join(f"  {k:13s} {v}" for k, v in STAGE_HELP.items())
+        + "\n\nNothing in the skill folder changes unless --record is given."
+    )
     p.add_argument("skill", help="skill name (run, jump, vault, drop-roll) or a skill folder")
-    p.add_argument("--stage", required=True, choices=STAGES, help="which stage's result to measure")
+    p.add_argument(
+        "--stage",
+        required=True,
+        choices=STAGES,
+        help="which stage's result to measure: " + ", ".join(STAGES) + " (see below)",
+    )
     p.add_argument("--json", metavar="FILE", help="write the metrics to this JSON file")
+    p.add_argument(
+        "--plot",
+        metavar="OUT.png",
+        help="parameterize: write the coverage plot here (default: --json's path with .png)",
+    )
+    p.add_argument(
+        "--record",
+        action="store_true",
+        help="also write the metrics into the skill folder's skill.json as the stage's record "
+        "(parameterize: and coverage.png there); without it evaluate changes no file in the "
+        "skill folder",
+    )
     p.add_argument(
         "--trials",
         type=int,
@@ -248,6 +284,8 @@ def run_feedback(args: argparse.Namespace) -> int:
         raise InputError("--trials", "must be at least 1")
     if args.noise_scale < 0:
         raise InputError("--noise-scale", "must be >= 0")
+    if args.record and args.noise_scale != 1.0:
+        raise InputError("--record", "the skill's record holds the harness at --noise-scale 1 only")
     metrics = feedback_metrics(
         folder, trials=args.trials, seed=args.seed, progress=print, noise_scale=args.noise_scale
     )
@@ -255,8 +293,9 @@ def run_feedback(args: argparse.Namespace) -> int:
     entry = doc["stages"].get("feedback", {})
     metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
     metrics["complete"] = entry.get("complete")
-    if args.noise_scale == 1.0:  # the skill's record holds the issue's test only
+    if args.record:  # the skill's record holds the issue's test only (--noise-scale 1)
         artifact.write_stage(folder, "feedback", {**entry, "metrics": metrics})
+        print(f"recorded in {folder / artifact.SKILL_FILE}")
     for mode in ("open_loop", "closed_loop"):
         r = metrics[mode]
         if "criteria" in r:  # a clearing skill: its task criteria
@@ -290,10 +329,15 @@ def run_parameterize(args: argparse.Namespace) -> int:
     entry = doc["stages"].get("parameterize", {})
     metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
     metrics["continuation"] = entry.get("continuation")
-    artifact.write_stage(folder, "parameterize", {**entry, "metrics": metrics})
     ckpt = checkpoint_path(folder, "predictor-corrector")
     samples = json.loads(ckpt.read_text())["walk"]["samples"] if ckpt.is_file() else []
-    plot_coverage(folder / "coverage.png", metrics, samples)
+    plots = [args.plot or (str(Path(args.json).with_suffix(".png")) if args.json else None)]
+    if args.record:
+        artifact.write_stage(folder, "parameterize", {**entry, "metrics": metrics})
+        plots.append(folder / "coverage.png")
+    plots = [p for p in plots if p]
+    for p in plots:
+        plot_coverage(p, metrics, samples)
     r = metrics["reach"]
     print(
         f"{metrics['skill']}: {metrics['grid_success_rate']:.0%} of the grid over "
@@ -302,8 +346,15 @@ def run_parameterize(args: argparse.Namespace) -> int:
         f"{metrics['grid_mean_trial_success']:.0%}; from its own height it works "
         f"{r['lowest_ok_from_h0']}-{r['highest_ok_from_h0']} m, first failing height above "
         f"{r['first_fail_above']}, below {r['first_fail_below']} (None: none up to the "
-        f"explore limits); wrote {folder / 'coverage.png'}"
+        "explore limits)"
+        + (
+            f"; wrote {', '.join(map(str, plots))}"
+            if plots
+            else "; no plot (give --plot or --json)"
+        )
     )
+    if args.record:
+        print(f"recorded in {folder / artifact.SKILL_FILE}")
     return _write_json(args.json, metrics)
 
 
@@ -345,8 +396,9 @@ def run(args: argparse.Namespace) -> int:
         course=cfg["course"],
         rule=rule,
     )
-    # the measured result is the skill's record of this stage
-    artifact.write_stage(folder, "track", {**entry, "metrics": metrics})
+    if args.record:  # the measured result becomes the skill's record of this stage
+        artifact.write_stage(folder, "track", {**entry, "metrics": metrics})
+        print(f"recorded in {folder / artifact.SKILL_FILE}")
     metrics = {
         **metrics,
         "core_seconds": entry["compute"]["core_seconds"],
