@@ -131,3 +131,34 @@ def test_stand_command(capsys):
 def test_no_command_prints_help(capsys):
     assert main([]) == 2
     assert "COMMAND" in capsys.readouterr().out
+
+
+def _help(capsys, *argv) -> str:
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "--help"])
+    assert e.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_feedback_help_names_both_methods_and_every_skill(capsys):
+    text = " ".join(_help(capsys, "feedback").split())
+    assert "distill" in text and "CMA-ES" in text and "cma" in text
+    assert "skill name (run, jump, vault, drop-roll) or a skill folder" in text
+
+
+def test_evaluate_help_lists_the_stages_and_record(capsys):
+    text = _help(capsys, "evaluate")
+    assert "(--stage track)" not in text
+    for stage in ("track", "feedback", "parameterize"):
+        assert f"\n  {stage} " in text
+    assert "--record" in text
+
+
+def test_progress_is_spelled_quiet_in_every_command(capsys):
+    from terrain_runner.cli import COMMANDS
+
+    for name in COMMANDS:
+        text = _help(capsys, name)
+        assert "--no-progress" not in text, name
+        if "progress" in text:
+            assert "--quiet" in text, name

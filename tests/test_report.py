@@ -82,7 +82,7 @@ def test_evaluate_one_clip(tmp_path):
 def test_cli_table_and_json(tmp_path, capsys):
     clip = _write_clip(tmp_path / "stand.txt")
     out = tmp_path / "report.json"
-    rc = cli.main(["retarget-report", str(clip), "--json", str(out), "--no-progress"])
+    rc = cli.main(["retarget-report", str(clip), "--json", str(out), "--quiet"])
     assert rc == 0
     text = capsys.readouterr().out
     assert "stand.txt" in text and "1/1 clips pass" in text
@@ -92,18 +92,20 @@ def test_cli_table_and_json(tmp_path, capsys):
 
 
 def test_cli_names_a_bad_file(tmp_path, capsys):
-    rc = cli.main(["retarget-report", str(tmp_path / "missing.bvh"), "--no-progress"])
+    rc = cli.main(["retarget-report", str(tmp_path / "missing.bvh"), "--quiet"])
     assert rc == 2
     assert "missing.bvh" in capsys.readouterr().err
     odd = tmp_path / "clip.abc"
     odd.write_text("?")
-    rc = cli.main(["retarget-report", str(odd), "--no-progress"])
+    rc = cli.main(["retarget-report", str(odd), "--quiet"])
     assert rc == 2 and "clip.abc" in capsys.readouterr().err
 
 
 def test_cli_without_a_mocap_dir(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("TERRAIN_RUNNER_MOCAP", raising=False)
-    rc = cli.main(["retarget-report", "--mocap-dir", str(tmp_path / "none"), "--no-progress"])
+    rc = cli.main(
+        ["retarget-report", "--mocap-dir", str(tmp_path / "none"), "--no-progress"]
+    )  # the old spelling still works
     assert rc == 2 and "mocap" in capsys.readouterr().err
 
 

@@ -33,7 +33,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "feedback": (
         "terrain_runner.feedback.train",
-        "CMA-ES: learn a skill's reduced-order linear feedback around its reference",
+        "learn a skill's reduced-order linear feedback around its tracked reference: "
+        "one law per fragment distilled from sampling control (recipe feedback: "
+        "{method: distill}, what the committed skills use) or CMA-ES (method: cma)",
     ),
     "parameterize": (
         "terrain_runner.parameterize.train",
@@ -41,7 +43,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "evaluate": (
         "terrain_runner.tracking.evaluate",
-        "measure a skill stage's result (--stage track)",
+        "measure a skill stage's result: --stage track, feedback or parameterize",
     ),
 }
 

@@ -1,15 +1,22 @@
-"""``terrain-runner feedback SKILL``: learn the skill's reduced-order feedback with CMA-ES.
+"""``terrain-runner feedback SKILL``: learn the skill's reduced-order feedback.
 
 Reads the tracked reference (``skills/SKILL/tracking.npz``, from ``terrain-runner
-track``), learns δa = M_ap · M_sp · δs + â (Eqs. 1–3) with staged, noisy CMA-ES
-(:mod:`terrain_runner.feedback.learn`), checkpoints after every generation and
-resumes from the checkpoint when run again. It writes ``feedback.npz`` (the
-matrices), a ``feedback`` stage in ``skill.json`` (structure, settings,
-learning history, compute) and ``feedback_learning.png``.
+track``) and learns δa = M_ap · M_sp · δs + â (Eqs. 1–3) by the method the
+recipe's ``feedback:`` section names:
 
-``--generations N`` stops after N more generations (the checkpoint and the
-best policy so far are written either way), so a long run can be spread over
-sessions: run it again to go on.
+* ``method: distill`` (what the committed skills use): one linear law per
+  control fragment, regressed on sampling-based control from noisy starts and
+  refined by DAgger rounds (:mod:`terrain_runner.feedback.distill`); labels
+  are checkpointed, so more rounds resume;
+* ``method: cma`` (the default, the paper's route): staged, noisy CMA-ES
+  (:mod:`terrain_runner.feedback.learn`), checkpointed after every generation
+  and resumed when run again; ``--generations N`` stops after N more
+  generations (the checkpoint and the best policy so far are written either
+  way), so a long run can be spread over sessions.
+
+It writes ``feedback.npz`` (the matrices), a ``feedback`` stage in
+``skill.json`` (structure, settings, learning history, compute) and, for
+CMA-ES, ``feedback_learning.png``.
 """
 
 from __future__ import annotations
@@ -37,8 +44,14 @@ POLICY_FILE = "feedback.npz"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("skill", help="skill name (run) or a skill folder")
-    p.add_argument("--generations", type=int, help="stop after this many more generations")
+    from terrain_runner.tracking.recipe import SKILLS
+
+    p.add_argument(
+        "skill",
+        help=f"skill name ({', '.join(SKILLS)}) or a skill folder; the recipe's feedback: "
+        "section picks the method (distill or cma)",
+    )
+    p.add_argument("--generations", type=int, help="cma: stop after this many more generations")
     p.add_argument("--threads", type=int, help="simulation threads (default: all cores)")
     p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -79,7 +92,8 @@ def load_setup(folder: Path):
         if "cycle_start_fragment" not in metrics:
             raise InputError(
                 folder / artifact.SKILL_FILE,
-                "no cycle metrics: run `terrain-runner evaluate run --stage track`",
+                "no cycle metrics in the track stage: run `terrain-runner track run` "
+                "(or `terrain-runner evaluate run --stage track --record`)",
             )
         ref = run_reference(
             folder,

@@ -50,9 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="folder of the clips (default: shared/mocap found upwards)",
     )
-    parser.add_argument(
-        "--no-progress", action="store_true", help="no progress bar (e.g. in CI logs)"
-    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar (e.g. in CI logs)")
+    # the old spelling, kept working but not advertised
+    parser.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
 
 
 # ---------------------------------------------------------------------------
@@ -218,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
     out = sys.stdout
     print(_HEADER, file=out)
     print(f"{'':<64}(mean/max)   (mean/max)   (cm/s)", file=out)
-    bar = tqdm(files, unit="clip", disable=args.no_progress, file=sys.stderr, leave=False)
+    bar = tqdm(files, unit="clip", disable=args.quiet, file=sys.stderr, leave=False)
     for f in bar:
         bar.set_postfix_str(os.path.basename(f)[:30])
         r = evaluate(f)

@@ -258,6 +258,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="feedback: trials per condition (200); parameterize: per grid point (100)",
     )
     p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
         "--noise-scale",
         type=float,
@@ -287,7 +288,11 @@ def run_feedback(args: argparse.Namespace) -> int:
     if args.record and args.noise_scale != 1.0:
         raise InputError("--record", "the skill's record holds the harness at --noise-scale 1 only")
     metrics = feedback_metrics(
-        folder, trials=args.trials, seed=args.seed, progress=print, noise_scale=args.noise_scale
+        folder,
+        trials=args.trials,
+        seed=args.seed,
+        progress=None if args.quiet else print,
+        noise_scale=args.noise_scale,
     )
     doc = artifact.read_skill_json(folder)
     entry = doc["stages"].get("feedback", {})
@@ -324,7 +329,9 @@ def run_parameterize(args: argparse.Namespace) -> int:
     trials = 100 if args.trials == 200 else args.trials  # 200 is the feedback harness's default
     if trials < 20:
         raise InputError("--trials", "the parameterize grid needs at least 20 trials a point")
-    metrics = parameterize_metrics(folder, trials=trials, seed=args.seed, progress=print)
+    metrics = parameterize_metrics(
+        folder, trials=trials, seed=args.seed, progress=None if args.quiet else print
+    )
     doc = artifact.read_skill_json(folder)
     entry = doc["stages"].get("parameterize", {})
     metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
