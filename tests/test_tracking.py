@@ -1,7 +1,10 @@
 """SAMCON tracking: resumable, deterministic, and better than open loop."""
 
+import json
+
 import numpy as np
 import pytest
+from conftest import REPO
 
 from terrain_runner.character.humanoid import build_humanoid_model
 from terrain_runner.errors import InputError
@@ -166,3 +169,26 @@ def test_skill_name_comes_from_the_recipe_not_the_folder(tmp_path):
 
     artifact.write_stage(tmp_path / "run_experiment_3", "track", {"x": 1}, skill="run")
     assert artifact.read_skill_json(tmp_path / "run_experiment_3")["skill"] == "run"
+
+
+def test_track_a_skill_into_a_new_folder(tmp_path, capsys):
+    """`track run --clip F --out D`: the run's recipe, copied into D, on clip F."""
+    from terrain_runner.cli import main
+
+    out = tmp_path / "variant"
+    argv = ["track", "run", "--clip", "run", "--out", str(out), "--samples", "4", "--saved", "2"]
+    assert main([*argv, "--passes", "1", "--threads", "1", "--quiet"]) == 0
+    assert (out / "recipe.yaml").read_text() == (REPO / "skills/run/recipe.yaml").read_text()
+    assert {"tracking.npz", "skill.json"} <= {p.name for p in out.iterdir()}
+    assert (
+        json.loads((out / "skill.json").read_text())["stages"]["track"]["provenance"]["clip"]
+        == "run"
+    )
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    assert main(["track", "run", "--clip", str(tmp_path / "no.txt"), "--out", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no.txt" in err and not bad.exists()
+    assert main(["track", "nosuch", "--out", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no recipe for 'nosuch'" in err and "run, jump, vault, drop-roll" in err

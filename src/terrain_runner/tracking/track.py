@@ -14,6 +14,7 @@ import datetime
 import hashlib
 import os
 import platform
+import shutil
 import time
 from pathlib import Path
 
@@ -21,7 +22,7 @@ import mujoco
 import numpy as np
 
 from terrain_runner import __version__
-from terrain_runner.errors import InputError
+from terrain_runner.errors import InputError, TerrainRunnerError
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.recipe import SKILLS, Recipe, build_clip, load_recipe
 from terrain_runner.tracking.reference import TrackingReference, build_reference
@@ -50,7 +51,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("skill", help=f"skill name ({', '.join(SKILLS)}) or a skill folder")
     p.add_argument("--clip", help="clip file to track instead of the recipe's")
     p.add_argument("--course", help="course instead of the recipe's")
-    p.add_argument("--out", help="skill folder (default skills/SKILL)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="skill folder to write (default skills/SKILL); a new one gets a copy of "
+        "SKILL's recipe.yaml",
+    )
     p.add_argument("--samples", type=int, help="SAMCON samples per fragment (N)")
     p.add_argument("--saved", type=int, help="SAMCON saved states (n_s)")
     p.add_argument("--passes", type=int, help="SAMCON passes")
@@ -60,20 +66,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _folder(args) -> Path:
-    if args.out:
-        return Path(args.out)
-    if os.path.isdir(args.skill) and os.path.isfile(os.path.join(args.skill, "recipe.yaml")):
-        return Path(args.skill)
-    return artifact.skill_dir(args.skill)
+def _skill_source(skill: str) -> Path:
+    """The folder whose ``recipe.yaml`` describes ``skill`` (a skill folder or a name)."""
+    if os.path.isdir(skill) and os.path.isfile(os.path.join(skill, "recipe.yaml")):
+        return Path(skill)
+    return artifact.skill_dir(skill)
 
 
 def run(args: argparse.Namespace) -> int:
-    folder = _folder(args)
+    source = _skill_source(args.skill)
+    folder = Path(args.out) if args.out else source
     recipe_path = folder / "recipe.yaml"
+    if not recipe_path.is_file():  # --out a new folder: the skill's own recipe, copied there
+        recipe_path = source / "recipe.yaml"
     if not recipe_path.is_file():
         raise InputError(
-            recipe_path, f"no recipe for skill {args.skill!r} (skills: {', '.join(SKILLS)})"
+            recipe_path,
+            f"no recipe for {args.skill!r}: give a skill name ({', '.join(SKILLS)}) "
+            "or a folder with a recipe.yaml",
         )
     recipe = load_recipe(recipe_path)
     overrides = {
@@ -91,15 +101,24 @@ def run(args: argparse.Namespace) -> int:
         cfg = recipe.samcon_config(**overrides)
     except ValueError as e:
         raise InputError(recipe_path, f"samcon: {e}") from None
-    result = track(
-        recipe,
-        cfg,
-        folder,
-        clip_path=args.clip,
-        course=args.course,
-        fresh=args.fresh,
-        quiet=args.quiet,
-    )
+    created = not folder.exists()
+    if recipe_path.parent != folder:
+        folder.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(recipe_path, folder / "recipe.yaml")
+    try:
+        result = track(
+            recipe,
+            cfg,
+            folder,
+            clip_path=args.clip,
+            course=args.course,
+            fresh=args.fresh,
+            quiet=args.quiet,
+        )
+    except TerrainRunnerError:
+        if created:  # bad input (a clip, a course): leave no half-made folder behind
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
     m = result["metrics"]
     print(
         f"{recipe.skill}: mean joint error {m['mean_joint_error_deg']:.1f} deg, "
