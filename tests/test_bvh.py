@@ -407,14 +407,12 @@ def test_no_joint_map_fits(tmp_path):
     with pytest.raises(ClipError) as e:
         load_bvh_track(p)
     msg = e.value.message
-    assert msg.startswith("no built-in joint map fits this skeleton")
-    assert (
-        "the 'sfu' map (SFU 25-joint MotionBuilder skeleton (Hips, LeftUpLeg, LeftLeg, ...)) "
-        "needs joint 'RightUpLeg' for site 'root'" in msg
+    assert msg.startswith(
+        "no built-in joint map fits its 7 joints (Hips, LeftUpLeg, LeftLeg, LeftLeg_End, Spine, "
+        "... and 2 more); the closest, 'cmu_mb', lacks 'LHipJoint' and 13 more."
     )
-    assert "the 'cmu' map" in msg and "needs joint 'LeftHip'" in msg
-    assert "The skeleton has 7 joints and end sites: Hips, LeftUpLeg, LeftLeg" in msg
-    assert "Pass joint_map=" in msg
+    assert "Rename the joints" in msg and "load_bvh_track(FILE, joint_map=" in msg
+    assert len(msg) < 400 and "\n" not in msg
     assert e.value.path == str(p)
 
 

@@ -658,30 +658,34 @@ def detect_joint_map(
     """The first built-in map of :data:`JOINT_MAPS` whose joints all exist.
 
     Raises:
-      ClipError: none fits; the message names, for every built-in map, the
-        first required joint the skeleton lacks, and the skeleton's joints.
+      ClipError: none fits; one short line: a few of the skeleton's joints and
+        how many more, the closest built-in map and a joint it lacks, and what
+        to do (rename the joints, or map them from Python with ``joint_map``).
     """
     lookup = _lookup(names)
-    why = []
+    closest = None  # (missing count, key, first missing joint)
     for key, jmap in JOINT_MAPS.items():
-        sig = [n for n in _MAP_SIGNATURES[key] if n not in lookup]
-        miss = _first_missing(jmap, lookup)
-        if not sig and miss is None:
+        need = [*_MAP_SIGNATURES[key], *(n for spec in jmap.values() for n in _spec_names(spec))]
+        missing = [n for n in dict.fromkeys(need) if n not in lookup]
+        if not missing:
             return key, dict(jmap)
-        if miss is not None:
-            why.append(
-                f"the {key!r} map ({JOINT_MAP_SKELETONS[key]}) needs joint {miss[1]!r} "
-                f"for site {miss[0]!r}"
-            )
-        else:
-            why.append(f"the {key!r} map ({JOINT_MAP_SKELETONS[key]}) needs joint {sig[0]!r}")
+        if closest is None or len(missing) < closest[0]:
+            closest = (len(missing), key, missing[0])
+    shown = ", ".join(names[:SHOWN_JOINTS])
+    more = f", ... and {len(names) - SHOWN_JOINTS} more" if len(names) > SHOWN_JOINTS else ""
+    n_missing, key, first = closest
     raise ClipError(
         source,
-        "no built-in joint map fits this skeleton: "
-        + "; ".join(why)
-        + f". The skeleton has {len(names)} joints and end sites: {', '.join(names)}. "
-        "Pass joint_map={site: joint name} (sites: " + ", ".join(SITE_NAMES) + ")",
+        f"no built-in joint map fits its {len(names)} joints ({shown}{more}); the closest, "
+        f"{key!r}, lacks {first!r} and {n_missing - 1} more. Rename the joints as in an SFU "
+        "(Hips, LeftUpLeg, ...) or CMU (LHipJoint, LeftHip, ...) file, or in Python: "
+        "retarget_track(load_bvh_track(FILE, joint_map={site: joint})).save('clip.npz') "
+        "(terrain_runner.motion.bvh, .retarget)",
     )
+
+
+#: How many of a skeleton's joint names an error message lists.
+SHOWN_JOINTS = 5
 
 
 def _check_user_map(
