@@ -329,6 +329,7 @@ def test_play_feedback_reports_closed_and_open_loop(tmp_path):
     # a zero policy is the open loop: both survive the one cycle from the exact start
     assert r["closed_loop_fell_at_s"] is None and r["open_loop_fell_at_s"] is None
     assert r["simulated_s"] == pytest.approx(0.8)
+    assert r["ghost_offset_m"] > 0.5  # side by side by default, not on top of each other
     assert main(["play", str(REPO / "skills" / "run"), "--feedback", "--cycles", "0"]) == 2
     # the harness's push, on both: a hard one knocks the zero policy over after it starts
     args = ["play", str(folder), "--feedback", "--cycles", "2", "--json", str(out)]

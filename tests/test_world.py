@@ -203,3 +203,9 @@ def test_default_scene_from_none():
     model = compile_scene()
     assert model.nbody > 1 and sorted(scene_obstacle_geoms(model)) == [0, 1, 2]
     assert model.opt.timestep == HumanoidConfig().timestep
+
+
+def test_obstacles_are_neutral_not_the_characters_colours():
+    """No obstacle shares the character's orange or the ghost's blue: grey, near-equal RGB."""
+    for kind, (r, g, b, _) in OBSTACLE_RGBA.items():
+        assert max(r, g, b) - min(r, g, b) < 0.1, kind

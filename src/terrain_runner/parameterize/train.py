@@ -80,7 +80,7 @@ def load_family(folder: Path, *, nthread: int | None = None):
         raise InputError(
             recipe_path,
             "the run's speed x turning family needs a run feedback controller that survives "
-            "20 cycles; the committed one falls after 1.7 (see docs/feedback.md)",
+            "20 cycles; the committed one falls after a median 1.7 cycles (see docs/feedback.md)",
         )
     try:
         cfg = FamilyConfig.for_skill(recipe.skill, recipe.parameterize)

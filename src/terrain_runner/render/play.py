@@ -470,10 +470,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ghost-offset",
         type=float,
-        default=0.0,
+        default=None,
         metavar="DY",
-        help="with --simulate or a skill folder: shift the ghost sideways by DY m "
-        "(default 0: overlapping)",
+        help="with --simulate or a skill folder: shift the ghost sideways by DY m (default: "
+        f"{FEEDBACK_GHOST_OFFSET:g} with --feedback, the two characters side by side; "
+        "else 0, overlapping the clip)",
     )
     p.add_argument(
         "--replay",
@@ -552,7 +553,14 @@ def _check_outputs(args: argparse.Namespace) -> str | None:
     return strip_path
 
 
+#: Default sideways offset (m) of the ghost with --feedback: the open loop
+#: stands beside the policy, not inside it.
+FEEDBACK_GHOST_OFFSET = 1.2
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.ghost_offset is None:
+        args.ghost_offset = FEEDBACK_GHOST_OFFSET if args.feedback else 0.0
     if is_skill_folder(args.clip) and args.feedback and args.obstacle_height is not None:
         return run_family(args)
     if args.obstacle_height is not None:
@@ -793,6 +801,7 @@ def run_feedback(args: argparse.Namespace) -> int:
             "push_dir_deg": args.push_dir if push is not None else None,
             "closed_loop_fell_at_s": fell[1],
             "open_loop_fell_at_s": fell[0],
+            "ghost_offset_m": args.ghost_offset,
             "video": args.video,
             "strip": strip_path if args.video else None,
         }
@@ -862,6 +871,7 @@ def run_family(args: argparse.Namespace) -> int:
             "u_h_m": u,
             "v_h_mps": v,
             "noise_seed": args.noise_seed,
+            "ghost_offset_m": args.ghost_offset,
             "video": args.video,
         }
         with open(args.json, "w") as f:

@@ -34,10 +34,13 @@ from terrain_runner.character.humanoid import HumanoidConfig, add_floor, build_h
 from terrain_runner.world.course import OBSTACLE_TYPES, Course, get_course
 
 #: Colour of each obstacle type and of plain raised terrain (RGBA).
+#: Neutral stone and concrete tones, lighter than the blue-grey floor and told
+#: apart by lightness, so that no obstacle has the character's orange or the
+#: ghost's blue.
 OBSTACLE_RGBA: dict[str, tuple[float, float, float, float]] = {
-    "step": (0.86, 0.56, 0.22, 1.0),
-    "vault": (0.22, 0.47, 0.82, 1.0),
-    "ledge": (0.72, 0.26, 0.24, 1.0),
+    "step": (0.64, 0.61, 0.56, 1.0),
+    "vault": (0.76, 0.75, 0.72, 1.0),
+    "ledge": (0.56, 0.53, 0.49, 1.0),
     "terrain": (0.62, 0.62, 0.58, 1.0),
 }
 #: Name of the course shipped as the default.
