@@ -93,13 +93,15 @@ def run_setup(model):
 
 
 def test_open_loop_closed_loop_sim_is_the_stored_reference(model, run_setup):
-    """With no feedback, the closed-loop simulator replays ã exactly as tracking stored it."""
+    """With no feedback, the closed-loop simulator replays ã exactly as tracking stored it
+    (on the recorded engine version; within artifact.REPLAY_RTOL on another one)."""
     ref, loop = run_setup
     ep = loop.simulate(ref.start_state[None], ref.K)
     arrays = artifact.load_tracking(RUN_DIR)
     i0 = int(round((ref.start_state[0] - arrays["start_state"][0]) / ref.fragment_duration))
     stored = arrays["frame_states"][i0 : i0 + ref.K + 1, 1:4]
-    np.testing.assert_array_equal(ep.boundary[0], stored)
+    track = artifact.read_skill_json(RUN_DIR)["stages"]["track"]
+    artifact.replay_rule(track).assert_close(ep.boundary[0], stored)
     # a zero policy is open loop
     zero = FeedbackPolicy.zero(RUN)
     ep0 = loop.simulate(ref.start_state[None], ref.K, M=[zero.M[0][None]], a_hat=zero.a_hat[None])
@@ -327,6 +329,7 @@ def test_play_feedback_reports_closed_and_open_loop(tmp_path):
     # a zero policy is the open loop: both survive the one cycle from the exact start
     assert r["closed_loop_fell_at_s"] is None and r["open_loop_fell_at_s"] is None
     assert r["simulated_s"] == pytest.approx(0.8)
+    assert r["ghost_offset_m"] > 0.5  # side by side by default, not on top of each other
     assert main(["play", str(REPO / "skills" / "run"), "--feedback", "--cycles", "0"]) == 2
     # the harness's push, on both: a hard one knocks the zero policy over after it starts
     args = ["play", str(folder), "--feedback", "--cycles", "2", "--json", str(out)]

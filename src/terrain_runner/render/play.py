@@ -263,9 +263,13 @@ class SkillPlayback:
       contacts: ``(S, nbody)`` 1 where a body touches the world, for ``qpos``.
       ref_qpos: ``(S, nq)`` the clip on the same grid.
       replayed: whether ``qpos`` comes from a fresh replay of the controls.
-      replay_matches: with a replay, whether it is bit-identical to ``sim_qpos``
-        (and ``sim_contacts``); else None.
+      replay_matches: with a replay, whether it reproduces ``sim_qpos`` (and
+        ``sim_contacts``): bit for bit on the MuJoCo version the skill records,
+        within :data:`~terrain_runner.tracking.artifact.REPLAY_RTOL` on another
+        (:func:`~terrain_runner.tracking.artifact.replay_rule`); else None.
       replay_max_diff: with a replay, ``max |qpos - sim_qpos|``; else None.
+      replay_note: with a replay on another engine version, the one-line note
+        saying so; else None.
     """
 
     skill: str
@@ -278,6 +282,7 @@ class SkillPlayback:
     replayed: bool = False
     replay_matches: bool | None = None
     replay_max_diff: float | None = None
+    replay_note: str | None = None
 
     @property
     def duration(self) -> float:
@@ -390,7 +395,8 @@ def load_skill_playback(folder: str | os.PathLike, *, replay: bool = False) -> S
         raise SkillError(npz, f"the replay has {len(rep.qpos)} steps, sim_qpos {S}")
     with np.errstate(invalid="ignore"):
         diff = float(np.nanmax(np.abs(rep.qpos - sim_q)))
-    matches = bool(np.array_equal(rep.qpos, sim_q) and np.array_equal(rep.contacts, contacts))
+    rule = artifact.replay_rule(doc["stages"]["track"])
+    matches = rule.close(rep.qpos, sim_q) and bool(np.array_equal(rep.contacts, contacts))
     return SkillPlayback(
         skill=pb.skill,
         folder=folder,
@@ -402,6 +408,7 @@ def load_skill_playback(folder: str | os.PathLike, *, replay: bool = False) -> S
         replayed=True,
         replay_matches=matches,
         replay_max_diff=diff,
+        replay_note=rule.note,
     )
 
 
@@ -463,10 +470,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ghost-offset",
         type=float,
-        default=0.0,
+        default=None,
         metavar="DY",
-        help="with --simulate or a skill folder: shift the ghost sideways by DY m "
-        "(default 0: overlapping)",
+        help="with --simulate or a skill folder: shift the ghost sideways by DY m (default: "
+        f"{FEEDBACK_GHOST_OFFSET:g} with --feedback, the two characters side by side; "
+        "else 0, overlapping the clip)",
     )
     p.add_argument(
         "--replay",
@@ -545,7 +553,14 @@ def _check_outputs(args: argparse.Namespace) -> str | None:
     return strip_path
 
 
+#: Default sideways offset (m) of the ghost with --feedback: the open loop
+#: stands beside the policy, not inside it.
+FEEDBACK_GHOST_OFFSET = 1.2
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.ghost_offset is None:
+        args.ghost_offset = FEEDBACK_GHOST_OFFSET if args.feedback else 0.0
     if is_skill_folder(args.clip) and args.feedback and args.obstacle_height is not None:
         return run_family(args)
     if args.obstacle_height is not None:
@@ -645,7 +660,14 @@ def run_skill(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     if pb.replayed:
         steps = len(pb.qpos) - 1
-        if pb.replay_matches:
+        if pb.replay_note:
+            print(pb.replay_note, file=sys.stderr)
+        if pb.replay_matches and pb.replay_note:
+            verdict = (
+                f"within tolerance of the stored sim_qpos (max |dq| = {pb.replay_max_diff:.3g}), "
+                "same contacts"
+            )
+        elif pb.replay_matches:
             verdict = "bit-identical to the stored sim_qpos and sim_contacts"
         else:
             verdict = f"DIFFERS from the stored sim_qpos (max |dq| = {pb.replay_max_diff:.3g})"
@@ -686,6 +708,8 @@ def run_skill(args: argparse.Namespace) -> int:
             "simulated": True,
             "replayed": pb.replayed,
             "replay_matches": pb.replay_matches,
+            "replay_exact": None if not pb.replayed else pb.replay_note is None,
+            "replay_max_diff": pb.replay_max_diff,
             "fell": fell_at is not None,
             "fell_at_s": fell_at,
             "max_root_drift_m": float(drift.max()),
@@ -786,6 +810,7 @@ def run_feedback(args: argparse.Namespace) -> int:
             "controller": "law" if fcfg is None else {"law + foresight": fcfg.to_dict()},
             "closed_loop_fell_at_s": fell[1],
             "open_loop_fell_at_s": fell[0],
+            "ghost_offset_m": args.ghost_offset,
             "video": args.video,
             "strip": strip_path if args.video else None,
         }
@@ -855,6 +880,7 @@ def run_family(args: argparse.Namespace) -> int:
             "u_h_m": u,
             "v_h_mps": v,
             "noise_seed": args.noise_seed,
+            "ghost_offset_m": args.ghost_offset,
             "video": args.video,
         }
         with open(args.json, "w") as f:
