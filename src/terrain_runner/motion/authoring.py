@@ -226,14 +226,12 @@ def _resolve_clip(spec) -> MotionClip:
     """A clip, or a clip file (a relative path is looked up in the mocap folder)."""
     import os
 
-    from terrain_runner.motion.load import load_clip, shipped_clip_path
+    from terrain_runner.motion.load import load_clip, mocap_dir, shipped_clip_path
 
     if isinstance(spec, MotionClip):
         return spec
     s = os.fspath(spec)
     if shipped_clip_path(s) is None and not os.path.isabs(s) and not os.path.exists(s):
-        from terrain_runner.tracking.recipe import mocap_dir
-
         base = mocap_dir()
         if base is not None:
             s = str(base / s)

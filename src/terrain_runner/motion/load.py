@@ -32,6 +32,7 @@ import importlib.util
 import json
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -357,3 +358,16 @@ def _cache_put(key: str, clip: MotionClip) -> None:
         os.replace(tmp, os.path.join(d, f"{key}.npz"))
     except OSError:
         pass  # a cache that cannot be written is no cache
+
+
+def mocap_dir() -> Path | None:
+    """The shared mocap folder: ``$TERRAIN_RUNNER_MOCAP``, or ``shared/mocap`` beside or above."""
+    env = os.environ.get("TERRAIN_RUNNER_MOCAP")
+    if env:
+        return Path(env)
+    for base in (Path.cwd(), Path(__file__).resolve()):
+        for parent in (base, *base.parents):
+            cand = parent / "shared" / "mocap"
+            if cand.is_dir():
+                return cand
+    return None

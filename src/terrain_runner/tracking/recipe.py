@@ -21,12 +21,12 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import yaml
 
 from terrain_runner.errors import InputError, require_file
 from terrain_runner.motion.clip import MotionClip
+from terrain_runner.motion.load import mocap_dir
 from terrain_runner.tracking.samcon import SamconConfig
 
 SKILLS = ("run", "jump", "vault", "drop-roll")
@@ -146,19 +146,6 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         parameterize=dict(doc.get("parameterize") or {}),
         path=p,
     )
-
-
-def mocap_dir() -> Path | None:
-    """The shared mocap folder: ``$TERRAIN_RUNNER_MOCAP``, or ``shared/mocap`` beside or above."""
-    env = os.environ.get("TERRAIN_RUNNER_MOCAP")
-    if env:
-        return Path(env)
-    for base in (Path.cwd(), Path(__file__).resolve()):
-        for parent in (base, *base.parents):
-            cand = parent / "shared" / "mocap"
-            if cand.is_dir():
-                return cand
-    return None
 
 
 def build_clip(recipe: Recipe, *, clip_path: str | None = None) -> MotionClip:
