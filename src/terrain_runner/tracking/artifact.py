@@ -122,6 +122,46 @@ def skill_dir(skill: str, root: str | os.PathLike | None = None) -> Path:
     return Path.cwd() / "skills" / skill
 
 
+def skill_folder(name: str | os.PathLike, *, marker: str = SKILL_FILE) -> Path:
+    """The skill folder of a name or a path: ``name`` itself if it holds ``marker``
+    (``skill.json``; ``recipe.yaml`` for a folder yet to be tracked), else ``skills/<name>``."""
+    if os.path.isfile(os.path.join(name, marker)):
+        return Path(name)
+    return skill_dir(os.fspath(name))
+
+
+def is_skill_folder(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a directory, so to be played as a skill folder."""
+    return os.path.isdir(path)
+
+
+def read_skill_course(folder: str | os.PathLike) -> tuple[dict, str]:
+    """A skill folder's ``skill.json`` and the course its track stage ran on.
+
+    Raises:
+      SkillError: the folder has no ``tracking.npz``, or ``skill.json`` no
+        track stage naming its course; both say to run ``terrain-runner track``.
+    """
+    folder = Path(folder)
+    if not (folder / TRACK_FILE).is_file():
+        raise SkillError(
+            folder,
+            f"no tracking artifact ({TRACK_FILE}) in this folder: "
+            "run `terrain-runner track SKILL` first",
+        )
+    doc = read_skill_json(folder)
+    stages = doc.get("stages")
+    entry = stages.get("track") if isinstance(stages, dict) else None
+    config = entry.get("config") if isinstance(entry, dict) else None
+    course = config.get("course") if isinstance(config, dict) else None
+    if not isinstance(course, str):
+        raise SkillError(
+            folder / SKILL_FILE,
+            "no track stage with config.course: run `terrain-runner track SKILL` first",
+        )
+    return doc, course
+
+
 def read_skill_json(folder: str | os.PathLike) -> dict:
     p = Path(folder) / SKILL_FILE
     if not p.is_file():
