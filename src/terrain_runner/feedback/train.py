@@ -61,7 +61,7 @@ def require_policy(folder: Path) -> Path:
 def load_setup(folder: Path):
     """The skill's name, tracking entry, model, reference and feedback setup."""
     from terrain_runner.tracking.recipe import load_recipe
-    from terrain_runner.tracking.track import scene_model
+    from terrain_runner.world.build import scene_model
 
     doc = artifact.read_skill_json(folder)
     track = doc["stages"].get("track")

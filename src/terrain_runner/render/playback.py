@@ -285,7 +285,7 @@ def load_skill_playback(folder: str | os.PathLike, *, replay: bool = False) -> S
       CourseError: the skill's course cannot be read.
     """
     from terrain_runner.tracking import artifact
-    from terrain_runner.tracking.track import scene_model
+    from terrain_runner.world.build import scene_model
 
     folder = Path(folder)
     doc, course = read_skill_course(folder)

@@ -307,7 +307,7 @@ def run(args: argparse.Namespace) -> int:
     if args.stage == "parameterize":
         return run_parameterize(args)
     from terrain_runner.tracking.recipe import load_recipe
-    from terrain_runner.tracking.track import scene_model
+    from terrain_runner.world.build import scene_model
 
     folder = (
         Path(args.skill)

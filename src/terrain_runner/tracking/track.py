@@ -26,13 +26,7 @@ from terrain_runner.tracking import artifact
 from terrain_runner.tracking.recipe import SKILLS, Recipe, build_clip, load_recipe
 from terrain_runner.tracking.reference import TrackingReference, build_reference
 from terrain_runner.tracking.samcon import Samcon, SamconConfig
-
-
-def scene_model(course: str) -> mujoco.MjModel:
-    from terrain_runner.world.build import compile_scene
-    from terrain_runner.world.course import get_course
-
-    return compile_scene(get_course(course))
+from terrain_runner.world.build import scene_model
 
 
 def cycle_fragments(recipe: Recipe, ref: TrackingReference) -> int | None:

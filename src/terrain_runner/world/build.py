@@ -228,3 +228,8 @@ def scene_world_geoms(model: mujoco.MjModel) -> tuple[int, ...]:
         for g in range(model.ngeom)
         if model.geom_bodyid[g] == 0 and model.geom_conaffinity[g] and not model.geom_contype[g]
     )
+
+
+def scene_model(course: str) -> mujoco.MjModel:
+    """The compiled scene of a course (name or file), as the stages simulate it."""
+    return compile_scene(get_course(course))
