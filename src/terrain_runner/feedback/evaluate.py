@@ -21,7 +21,7 @@ import numpy as np
 
 from terrain_runner.feedback.closedloop import Push, perturb_states
 from terrain_runner.feedback.policy import FeedbackPolicy
-from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop
+from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
 
 PUSH_FORCES = (50.0, 100.0, 150.0, 200.0, 300.0)
 JOINT_SIGMA = 0.05  # rad per joint axis (the start noise)

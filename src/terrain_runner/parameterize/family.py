@@ -34,7 +34,7 @@ from terrain_runner.feedback.clearing import _SOLES, ClearingTask
 from terrain_runner.feedback.closedloop import FeedbackReference, perturb_states
 from terrain_runner.feedback.evaluate import JOINT_SIGMA, ROOT_VEL_SIGMA
 from terrain_runner.feedback.policy import FeedbackPolicy, role_joint
-from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop
+from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
 from terrain_runner.sim.simulation import split_state
 
 #: Each clearing skill's height range (the issue's, the paper's Table 1), how

@@ -69,7 +69,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_family(folder: Path, *, nthread: int | None = None):
     """The skill's :class:`HeightFamily` with the recipe's ``parameterize:`` settings."""
-    from terrain_runner.feedback.train import require_policy
+    from terrain_runner.feedback.setup import require_policy
     from terrain_runner.parameterize.family import FamilyConfig, HeightFamily
     from terrain_runner.tracking.recipe import load_recipe
 
@@ -106,7 +106,7 @@ def family_model(folder: Path, dim: int | None = None):
 
 
 def run(args: argparse.Namespace) -> int:
-    from terrain_runner.feedback.train import skill_folder
+    from terrain_runner.feedback.setup import skill_folder
     from terrain_runner.parameterize.continuation import continue_family
 
     folder = skill_folder(args.skill)

@@ -368,7 +368,7 @@ def run_feedback(args: argparse.Namespace) -> int:
     """Simulate a skill's feedback policy (closed loop) and its open loop from one start."""
     from terrain_runner.feedback.closedloop import perturb_states
     from terrain_runner.feedback.policy import FeedbackPolicy
-    from terrain_runner.feedback.train import POLICY_FILE, load_setup, make_loop, require_policy
+    from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop, require_policy
 
     folder = Path(args.clip)
     require_policy(folder)

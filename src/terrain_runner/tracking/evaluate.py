@@ -234,7 +234,7 @@ def _write_json(path: str | None, metrics: dict) -> int:
 
 def run_feedback(args: argparse.Namespace) -> int:
     from terrain_runner.feedback.evaluate import feedback_metrics
-    from terrain_runner.feedback.train import require_policy, skill_folder
+    from terrain_runner.feedback.setup import require_policy, skill_folder
 
     folder = skill_folder(args.skill)
     require_policy(folder)
@@ -271,7 +271,7 @@ def run_feedback(args: argparse.Namespace) -> int:
 
 
 def run_parameterize(args: argparse.Namespace) -> int:
-    from terrain_runner.feedback.train import skill_folder
+    from terrain_runner.feedback.setup import skill_folder
     from terrain_runner.parameterize.evaluate import parameterize_metrics, plot_coverage
     from terrain_runner.parameterize.train import checkpoint_path
 
