@@ -40,7 +40,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "continuation: turn a skill's controller into a family over its parameter (height)",
     ),
     "evaluate": (
-        "terrain_runner.tracking.evaluate",
+        "terrain_runner.evaluate",
         "measure a skill stage's result (--stage track)",
     ),
 }

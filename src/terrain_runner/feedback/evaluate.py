@@ -15,13 +15,17 @@ the measured forces.
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
 
+from terrain_runner.errors import InputError
 from terrain_runner.feedback.closedloop import Push, perturb_states
 from terrain_runner.feedback.policy import FeedbackPolicy
 from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
+from terrain_runner.tracking import artifact
+from terrain_runner.tracking.evaluate import _write_json
 
 PUSH_FORCES = (50.0, 100.0, 150.0, 200.0, 300.0)
 JOINT_SIGMA = 0.05  # rad per joint axis (the start noise)
@@ -148,3 +152,40 @@ def feedback_metrics(
         out[mode] = res
     out["core_seconds_eval"] = time.process_time() - t0
     return _interface(out)
+
+
+def run_feedback(args: argparse.Namespace) -> int:
+    from terrain_runner.feedback.setup import require_policy, skill_folder
+
+    folder = skill_folder(args.skill)
+    require_policy(folder)
+    if args.trials < 1:
+        raise InputError("--trials", "must be at least 1")
+    if args.noise_scale < 0:
+        raise InputError("--noise-scale", "must be >= 0")
+    metrics = feedback_metrics(
+        folder, trials=args.trials, seed=args.seed, progress=print, noise_scale=args.noise_scale
+    )
+    doc = artifact.read_skill_json(folder)
+    entry = doc["stages"].get("feedback", {})
+    metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
+    metrics["complete"] = entry.get("complete")
+    if args.noise_scale == 1.0:  # the skill's record holds the test only
+        artifact.write_stage(folder, "feedback", {**entry, "metrics": metrics})
+    for mode in ("open_loop", "closed_loop"):
+        r = metrics[mode]
+        if "criteria" in r:  # a clearing skill: its task criteria
+            crit = ", ".join(f"{k} {v:.0%}" for k, v in r["criteria"].items())
+            noise = f"start noise {r['start_noise_success']:.1%} ({crit})"
+        else:
+            noise = (
+                f"start noise {r['start_noise_success']:.1%} "
+                f"(median {r['start_noise_median_cycles']:.1f} cycles)"
+            )
+        pushes = ", ".join(f"{f} N {v:.0%}" for f, v in r["push_success"].items())
+        half = r["push_50pct_force_n"]
+        print(
+            f"{mode:12s} {noise}; pushes: {pushes}; "
+            f"50% at {'> 300' if half is None else f'{half:.0f}'} N"
+        )
+    return _write_json(args.json, metrics)

@@ -14,11 +14,16 @@ reaches.
 
 from __future__ import annotations
 
+import argparse
+import json
 import time
 
 import numpy as np
 
+from terrain_runner.errors import InputError
 from terrain_runner.parameterize.continuation import rbf_model
+from terrain_runner.tracking import artifact
+from terrain_runner.tracking.evaluate import _write_json
 
 #: Fraction of a grid point's noisy trials that must succeed for the point to count.
 POINT_SUCCESS = 0.9
@@ -171,3 +176,33 @@ def plot_coverage(path, metrics: dict, walk_samples: list[dict]) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def run_parameterize(args: argparse.Namespace) -> int:
+    from terrain_runner.feedback.setup import skill_folder
+    from terrain_runner.parameterize.train import checkpoint_path
+
+    folder = skill_folder(args.skill)
+    trials = 100 if args.trials == 200 else args.trials  # 200 is the feedback harness's default
+    if trials < 20:
+        raise InputError("--trials", "the parameterize grid needs at least 20 trials a point")
+    metrics = parameterize_metrics(folder, trials=trials, seed=args.seed, progress=print)
+    doc = artifact.read_skill_json(folder)
+    entry = doc["stages"].get("parameterize", {})
+    metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
+    metrics["continuation"] = entry.get("continuation")
+    artifact.write_stage(folder, "parameterize", {**entry, "metrics": metrics})
+    ckpt = checkpoint_path(folder, "predictor-corrector")
+    samples = json.loads(ckpt.read_text())["walk"]["samples"] if ckpt.is_file() else []
+    plot_coverage(folder / "coverage.png", metrics, samples)
+    r = metrics["reach"]
+    print(
+        f"{metrics['skill']}: {metrics['grid_success_rate']:.0%} of the grid over "
+        f"{metrics['range'][0]}-{metrics['range'][1]} m succeeds (a point: >= "
+        f"{metrics['point_success']:.0%} of {trials} noisy trials); mean trial success "
+        f"{metrics['grid_mean_trial_success']:.0%}; from its own height it works "
+        f"{r['lowest_ok_from_h0']}-{r['highest_ok_from_h0']} m, first failing height above "
+        f"{r['first_fail_above']}, below {r['first_fail_below']} (None: none up to the "
+        f"explore limits); wrote {folder / 'coverage.png'}"
+    )
+    return _write_json(args.json, metrics)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -202,28 +201,6 @@ def open_loop_cycles(model, state: np.ndarray, cycle_ctrl: np.ndarray, F: int) -
     return float(MAX_OPEN_LOOP_CYCLES)
 
 
-STAGES = ("track", "feedback", "parameterize")
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("skill", help="skill name (run, jump, vault, drop-roll) or a skill folder")
-    p.add_argument("--stage", required=True, choices=STAGES, help="which stage's result to measure")
-    p.add_argument("--json", metavar="FILE", help="write the metrics to this JSON file")
-    p.add_argument(
-        "--trials",
-        type=int,
-        default=200,
-        help="feedback: trials per condition (200); parameterize: per grid point (100)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
-    p.add_argument(
-        "--noise-scale",
-        type=float,
-        default=1.0,
-        help="feedback: multiply the start noise (default 1: joint 0.05 rad, root 0.2 m/s)",
-    )
-
-
 def _write_json(path: str | None, metrics: dict) -> int:
     if path:
         with open(path, "w") as f:
@@ -232,88 +209,12 @@ def _write_json(path: str | None, metrics: dict) -> int:
     return 0
 
 
-def run_feedback(args: argparse.Namespace) -> int:
-    from terrain_runner.feedback.evaluate import feedback_metrics
-    from terrain_runner.feedback.setup import require_policy, skill_folder
-
-    folder = skill_folder(args.skill)
-    require_policy(folder)
-    if args.trials < 1:
-        raise InputError("--trials", "must be at least 1")
-    if args.noise_scale < 0:
-        raise InputError("--noise-scale", "must be >= 0")
-    metrics = feedback_metrics(
-        folder, trials=args.trials, seed=args.seed, progress=print, noise_scale=args.noise_scale
-    )
-    doc = artifact.read_skill_json(folder)
-    entry = doc["stages"].get("feedback", {})
-    metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
-    metrics["complete"] = entry.get("complete")
-    if args.noise_scale == 1.0:  # the skill's record holds the issue's test only
-        artifact.write_stage(folder, "feedback", {**entry, "metrics": metrics})
-    for mode in ("open_loop", "closed_loop"):
-        r = metrics[mode]
-        if "criteria" in r:  # a clearing skill: its task criteria
-            crit = ", ".join(f"{k} {v:.0%}" for k, v in r["criteria"].items())
-            noise = f"start noise {r['start_noise_success']:.1%} ({crit})"
-        else:
-            noise = (
-                f"start noise {r['start_noise_success']:.1%} "
-                f"(median {r['start_noise_median_cycles']:.1f} cycles)"
-            )
-        pushes = ", ".join(f"{f} N {v:.0%}" for f, v in r["push_success"].items())
-        half = r["push_50pct_force_n"]
-        print(
-            f"{mode:12s} {noise}; pushes: {pushes}; "
-            f"50% at {'> 300' if half is None else f'{half:.0f}'} N"
-        )
-    return _write_json(args.json, metrics)
-
-
-def run_parameterize(args: argparse.Namespace) -> int:
-    from terrain_runner.feedback.setup import skill_folder
-    from terrain_runner.parameterize.evaluate import parameterize_metrics, plot_coverage
-    from terrain_runner.parameterize.train import checkpoint_path
-
-    folder = skill_folder(args.skill)
-    trials = 100 if args.trials == 200 else args.trials  # 200 is the feedback harness's default
-    if trials < 20:
-        raise InputError("--trials", "the parameterize grid needs at least 20 trials a point")
-    metrics = parameterize_metrics(folder, trials=trials, seed=args.seed, progress=print)
-    doc = artifact.read_skill_json(folder)
-    entry = doc["stages"].get("parameterize", {})
-    metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")
-    metrics["continuation"] = entry.get("continuation")
-    artifact.write_stage(folder, "parameterize", {**entry, "metrics": metrics})
-    ckpt = checkpoint_path(folder, "predictor-corrector")
-    samples = json.loads(ckpt.read_text())["walk"]["samples"] if ckpt.is_file() else []
-    plot_coverage(folder / "coverage.png", metrics, samples)
-    r = metrics["reach"]
-    print(
-        f"{metrics['skill']}: {metrics['grid_success_rate']:.0%} of the grid over "
-        f"{metrics['range'][0]}-{metrics['range'][1]} m succeeds (a point: >= "
-        f"{metrics['point_success']:.0%} of {trials} noisy trials); mean trial success "
-        f"{metrics['grid_mean_trial_success']:.0%}; from its own height it works "
-        f"{r['lowest_ok_from_h0']}-{r['highest_ok_from_h0']} m, first failing height above "
-        f"{r['first_fail_above']}, below {r['first_fail_below']} (None: none up to the "
-        f"explore limits); wrote {folder / 'coverage.png'}"
-    )
-    return _write_json(args.json, metrics)
-
-
-def run(args: argparse.Namespace) -> int:
-    if args.stage == "feedback":
-        return run_feedback(args)
-    if args.stage == "parameterize":
-        return run_parameterize(args)
+def run_track(args: argparse.Namespace) -> int:
+    """``evaluate --stage track``: replay the skill's stored controls and print their metrics."""
     from terrain_runner.tracking.recipe import load_recipe
     from terrain_runner.world.build import scene_model
 
-    folder = (
-        Path(args.skill)
-        if Path(args.skill, artifact.SKILL_FILE).is_file()
-        else artifact.skill_dir(args.skill)
-    )
+    folder = artifact.skill_folder(args.skill)
     doc = artifact.read_skill_json(folder)
     entry = doc["stages"].get("track")
     if entry is None:

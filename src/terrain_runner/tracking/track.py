@@ -57,9 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _folder(args) -> Path:
     if args.out:
         return Path(args.out)
-    if os.path.isdir(args.skill) and os.path.isfile(os.path.join(args.skill, "recipe.yaml")):
-        return Path(args.skill)
-    return artifact.skill_dir(args.skill)
+    return artifact.skill_folder(args.skill, marker="recipe.yaml")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,47 @@
+"""``terrain-runner evaluate SKILL --stage STAGE``: measure a stage's result.
+
+Only the arguments and the dispatch live here; each stage measures itself, and
+its module is imported only when asked for:
+
+* ``track``: :func:`terrain_runner.tracking.evaluate.run_track`;
+* ``feedback``: :func:`terrain_runner.feedback.evaluate.run_feedback`;
+* ``parameterize``: :func:`terrain_runner.parameterize.evaluate.run_parameterize`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+#: stage -> (module, function) that measures it
+STAGE_RUNNERS = {
+    "track": ("terrain_runner.tracking.evaluate", "run_track"),
+    "feedback": ("terrain_runner.feedback.evaluate", "run_feedback"),
+    "parameterize": ("terrain_runner.parameterize.evaluate", "run_parameterize"),
+}
+
+STAGES = tuple(STAGE_RUNNERS)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("skill", help="skill name (run, jump, vault, drop-roll) or a skill folder")
+    p.add_argument("--stage", required=True, choices=STAGES, help="which stage's result to measure")
+    p.add_argument("--json", metavar="FILE", help="write the metrics to this JSON file")
+    p.add_argument(
+        "--trials",
+        type=int,
+        default=200,
+        help="feedback: trials per condition (200); parameterize: per grid point (100)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
+    p.add_argument(
+        "--noise-scale",
+        type=float,
+        default=1.0,
+        help="feedback: multiply the start noise (default 1: joint 0.05 rad, root 0.2 m/s)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    module, function = STAGE_RUNNERS[args.stage]
+    return getattr(importlib.import_module(module), function)(args)
