@@ -22,6 +22,7 @@ PACKAGE = "terrain_runner"
 #: module prefix -> stage rank (the longest matching prefix wins)
 RANKS = {
     "terrain_runner": 0,  # __init__, errors
+    "terrain_runner.skills": 1,  # each skill's rules: plain data every stage reads
     "terrain_runner.character": 1,
     "terrain_runner.motion": 1,
     "terrain_runner.world": 1,

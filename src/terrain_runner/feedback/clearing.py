@@ -34,17 +34,14 @@ from terrain_runner.feedback.closedloop import (
 from terrain_runner.motion import quat
 from terrain_runner.sim.features import SENSOR_SITES
 from terrain_runner.sim.simulation import split_state
+from terrain_runner.skills import SKILL_RULES
 from terrain_runner.tracking import artifact
 
 #: Bodies that may touch the world without it being a fall, per skill.
-ALLOWED = {
-    "jump": skeleton.FOOT_BODIES,
-    "vault": skeleton.FOOT_BODIES + skeleton.HAND_BODIES,
-    "drop-roll": skeleton.BODY_NAMES,
-}
+ALLOWED = {n: r.allowed_contacts for n, r in SKILL_RULES.items() if r.fall_height is not None}
 #: Root height (m) below which a trial has fallen, per skill (the roll takes
 #: the pelvis down to 8.5 cm: it is judged by how it ends).
-FALL_HEIGHT = {"jump": 0.5, "vault": 0.4, "drop-roll": 0.03}
+FALL_HEIGHT = {n: r.fall_height for n, r in SKILL_RULES.items() if r.fall_height is not None}
 #: The jump's last seconds in which a foot must have stood on the step top:
 #: one running step (the clip ends running on the step, so its last 0.1 s may
 #: be a flight phase; on a lower or higher step than the clip's the flight

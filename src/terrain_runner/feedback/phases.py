@@ -24,6 +24,7 @@ import numpy as np
 
 from terrain_runner.character import skeleton
 from terrain_runner.sim.features import SENSOR_SITES, contact_sensor_slice
+from terrain_runner.skills import SKILL_RULES
 
 
 class ClockPhases:
@@ -183,8 +184,9 @@ class DropRollPhases(_EventPhases):
 
 
 def detector_for(skill: str, model: mujoco.MjModel, ref_phase: np.ndarray, *, grip: bool = False):
-    if skill == "vault":
+    kind = SKILL_RULES[skill].phases if skill in SKILL_RULES else "clock"
+    if kind == "vault":
         return VaultPhases(model, grip=grip)
-    if skill == "drop-roll":
+    if kind == "drop-roll":
         return DropRollPhases(model)
     return ClockPhases(ref_phase)

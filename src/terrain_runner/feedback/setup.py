@@ -19,6 +19,7 @@ from terrain_runner.feedback.learn import FeedbackLearner
 from terrain_runner.feedback.objective import RunObjective, run_targets
 from terrain_runner.feedback.policy import FeedbackPolicy
 from terrain_runner.feedback.skills import FeedbackSetup, setup_for
+from terrain_runner.skills import SKILL_RULES, is_cyclic
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.artifact import skill_folder
 
@@ -59,7 +60,7 @@ def load_setup(folder: Path):
     model = scene_model(track["config"]["course"])
     F = int(round(track["config"]["samcon"]["fragment_duration"] / model.opt.timestep))
     metrics = track.get("metrics") or {}
-    if recipe.skill == "run":
+    if is_cyclic(recipe.skill):
         if "cycle_start_fragment" not in metrics:
             raise InputError(
                 folder / artifact.SKILL_FILE,
@@ -88,7 +89,6 @@ def load_setup(folder: Path):
 
 def make_loop(skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *, nthread=None):
     """The closed-loop simulator with the skill's fall rule."""
-    from terrain_runner.feedback.clearing import ALLOWED, FALL_HEIGHT
     from terrain_runner.feedback.phases import detector_for
 
     if setup.method == "distill":
@@ -97,8 +97,9 @@ def make_loop(skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *
         kw = {"phases": ClockPhases(ref.phase)}
     else:
         kw = {"phases": detector_for(skill, model, ref.phase, grip=setup.grip)}
-    if skill in ALLOWED:
-        kw.update(allowed=ALLOWED[skill], fall_height=FALL_HEIGHT[skill])
+    rules = SKILL_RULES.get(skill)
+    if rules is not None and rules.fall_height is not None:
+        kw.update(allowed=rules.allowed_contacts, fall_height=rules.fall_height)
     return ClosedLoop(
         model, ref, setup.structure, control_steps=setup.control_steps, nthread=nthread, **kw
     )
@@ -108,7 +109,7 @@ def make_learner(
     folder: Path, skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *, nthread=None
 ):
     loop = make_loop(skill, model, ref, setup, nthread=nthread)
-    if skill == "run":
+    if is_cyclic(skill):
         ep = loop.simulate(ref.start_state[None], ref.K)
         targets = run_targets(ref, ep)
         objective = RunObjective(ref, targets, setup.learn.weights)

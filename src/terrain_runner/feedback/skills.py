@@ -19,41 +19,15 @@ from pathlib import Path
 from terrain_runner.errors import InputError
 from terrain_runner.feedback.learn import LearnConfig
 from terrain_runner.feedback.policy import FeedbackStructure
+from terrain_runner.skills import RUN_SENSORS, SKILL_RULES  # noqa: F401 (RUN_SENSORS: re-exported)
 
-RUN_SENSORS = ("root_orient", "com", "com_vel", "d_stance")
-
-#: The paper's sets. Run: s = {q_0, c, ċ, d} (12), a = {swing hip, stance hip,
-#: waist} (9; our chest is the waist), r = 3: 63 parameters.
+#: The paper's sets (§3), from each skill's rules (:mod:`terrain_runner.skills`).
 DEFAULT_STRUCTURES = {
-    "run": FeedbackStructure(
-        actions=("swing_hip", "stance_hip", "chest"), sensors=(RUN_SENSORS,), rank=3
-    ),
-    "jump": FeedbackStructure(
-        actions=("swing_hip", "stance_hip", "chest"),
-        sensors=(RUN_SENSORS + ("swing_foot",),),
-        rank=3,
-    ),
+    name: FeedbackStructure(
+        actions=r.feedback_actions, sensors=r.feedback_sensors, rank=3, mirror=r.feedback_mirror
+    )
+    for name, r in SKILL_RULES.items()
 }
-#: Vault (§3): three phases (reach; over the box; landing), the jump's sets
-#: plus the hands in phase 1, and the knees and the supporting (left) shoulder
-#: as actions. The vault is one-sided, so it is not mirrored.
-DEFAULT_STRUCTURES["vault"] = FeedbackStructure(
-    actions=("left_hip", "right_hip", "chest", "left_knee", "right_knee", "left_shoulder"),
-    sensors=(
-        RUN_SENSORS + ("swing_foot", "hands"),
-        RUN_SENSORS + ("swing_foot",),
-        RUN_SENSORS + ("swing_foot",),
-    ),
-    rank=3,
-    mirror=False,
-)
-#: Drop-roll (§3): four phases (lift-off; drop; roll; stand up), the run's
-#: sets with both feet relative to the CoM in phases 2 and 3.
-DEFAULT_STRUCTURES["drop-roll"] = FeedbackStructure(
-    actions=("swing_hip", "stance_hip", "chest"),
-    sensors=(RUN_SENSORS, RUN_SENSORS + ("feet",), RUN_SENSORS + ("feet",), RUN_SENSORS),
-    rank=3,
-)
 
 
 @dataclass(frozen=True)
@@ -114,7 +88,7 @@ def setup_for(
         raise InputError(recipe_path, f"feedback: {e}") from None
     cs = o.get("control_steps")
     grip = bool(o.get("grip", False))
-    if grip and skill != "vault":
+    if grip and not SKILL_RULES[skill].grip:
         raise InputError(recipe_path, "feedback: grip (the hand-box joint) is for the vault only")
     method = str(o.get("method", "cma"))
     if method not in ("cma", "distill"):

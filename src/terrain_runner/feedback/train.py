@@ -36,6 +36,7 @@ from terrain_runner.feedback.setup import (  # noqa: F401 (re-exported for old c
     skill_folder,
 )
 from terrain_runner.feedback.skills import FeedbackSetup
+from terrain_runner.skills import is_cyclic
 from terrain_runner.tracking import artifact
 
 
@@ -54,7 +55,7 @@ def run_distill(folder: Path, skill: str, model, ref, setup: FeedbackSetup, args
     cfg = DistillConfig.from_dict(setup.distill or {})
     loop = make_loop(skill, model, ref, setup, nthread=args.threads)
     task = None
-    if skill != "run":
+    if not is_cyclic(skill):
         from terrain_runner.feedback.clearing import ClearingTask
 
         task = ClearingTask(skill, loop)

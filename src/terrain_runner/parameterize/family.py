@@ -36,14 +36,15 @@ from terrain_runner.feedback.evaluate import JOINT_SIGMA, ROOT_VEL_SIGMA
 from terrain_runner.feedback.policy import FeedbackPolicy, role_joint
 from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
 from terrain_runner.sim.simulation import split_state
+from terrain_runner.skills import SKILL_RULES
 
 #: Each clearing skill's height range (the issue's, the paper's Table 1), how
 #: far beyond it continuation may explore, and whether α is used (§4.2: not
 #: for the drop-roll).
 SKILL_RANGES = {
-    "jump": {"range": (0.1, 0.7), "explore": (0.05, 1.0), "alpha": True},
-    "vault": {"range": (0.6, 1.0), "explore": (0.4, 1.3), "alpha": True},
-    "drop-roll": {"range": (0.9, 2.0), "explore": (0.5, 3.0), "alpha": False},
+    name: {"range": r.heights, "explore": r.explore_heights, "alpha": r.alpha}
+    for name, r in SKILL_RULES.items()
+    if r.heights is not None
 }
 #: Bounds of (α, β, Δu, Δv) and of each â_h entry (rad).
 BOUNDS = {"alpha": (0.6, 1.5), "beta": (0.7, 1.5), "du": (-0.8, 1.2), "dv": (-1.5, 2.0)}

@@ -71,12 +71,13 @@ def load_family(folder: Path, *, nthread: int | None = None):
     """The skill's :class:`HeightFamily` with the recipe's ``parameterize:`` settings."""
     from terrain_runner.feedback.setup import require_policy
     from terrain_runner.parameterize.family import FamilyConfig, HeightFamily
+    from terrain_runner.skills import is_cyclic
     from terrain_runner.tracking.recipe import load_recipe
 
     require_policy(folder)
     recipe_path = folder / "recipe.yaml"
     recipe = load_recipe(recipe_path)
-    if recipe.skill == "run":
+    if is_cyclic(recipe.skill):
         raise InputError(
             recipe_path,
             "the run's speed x turning family needs a run feedback controller that survives "

@@ -19,6 +19,7 @@ from terrain_runner.character.humanoid import HumanoidConfig
 from terrain_runner.errors import InputError
 from terrain_runner.motion.kinematics import forward_kinematics
 from terrain_runner.sim.rollout import BatchRollout
+from terrain_runner.skills import SKILL_RULES, is_cyclic
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.metrics import closure, contact_timing, fell, tracking_errors
 
@@ -55,12 +56,7 @@ def track_metrics(
 
 
 #: Bodies that may touch the world during each skill without it counting as a fall.
-ALLOWED_CONTACTS = {
-    "run": skeleton.FOOT_BODIES,
-    "jump": skeleton.FOOT_BODIES,
-    "vault": skeleton.FOOT_BODIES + skeleton.HAND_BODIES,
-    "drop-roll": skeleton.BODY_NAMES,  # a roll touches the ground with everything
-}
+ALLOWED_CONTACTS = {name: rules.allowed_contacts for name, rules in SKILL_RULES.items()}
 STANDING_FRACTION = 0.8
 
 
@@ -97,7 +93,7 @@ def task_success(
 ) -> tuple[bool, dict]:
     """Whether the tracked skill did its job on its course (issue criteria, §3)."""
     standing = STANDING_FRACTION * HumanoidConfig().standing_root_height
-    if skill == "run":
+    if is_cyclic(skill):
         return fall is None, {"fell": fall is not None}
     touches = body_geom_contacts(model, arrays["start_state"], arrays["ctrl"], F)
     ground_end = _ground_below(course, rep.qpos[-1, :2])

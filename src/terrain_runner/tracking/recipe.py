@@ -27,9 +27,10 @@ import yaml
 from terrain_runner.errors import InputError, require_file
 from terrain_runner.motion.clip import MotionClip
 from terrain_runner.motion.load import mocap_dir
+from terrain_runner.skills import SKILL_RULES
 from terrain_runner.tracking.samcon import SamconConfig
 
-SKILLS = ("run", "jump", "vault", "drop-roll")
+SKILLS = tuple(SKILL_RULES)
 
 
 def _edits() -> dict[str, Callable[..., MotionClip]]:
