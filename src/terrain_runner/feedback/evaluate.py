@@ -23,7 +23,13 @@ import numpy as np
 from terrain_runner.errors import InputError
 from terrain_runner.feedback.closedloop import Push, perturb_states
 from terrain_runner.feedback.policy import FeedbackPolicy
-from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
+from terrain_runner.feedback.setup import (
+    POLICY_FILE,
+    load_setup,
+    make_loop,
+    require_policy,
+    skill_folder,
+)
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.evaluate import _write_json
 
@@ -155,8 +161,7 @@ def feedback_metrics(
 
 
 def run_feedback(args: argparse.Namespace) -> int:
-    from terrain_runner.feedback.setup import require_policy, skill_folder
-
+    """``evaluate --stage feedback``: the harness's noisy starts and pushes, open and closed loop."""
     folder = skill_folder(args.skill)
     require_policy(folder)
     if args.trials < 1:

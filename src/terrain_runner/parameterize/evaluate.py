@@ -179,6 +179,7 @@ def plot_coverage(path, metrics: dict, walk_samples: list[dict]) -> None:
 
 
 def run_parameterize(args: argparse.Namespace) -> int:
+    """``evaluate --stage parameterize``: the family's success over its height grid."""
     from terrain_runner.feedback.setup import skill_folder
     from terrain_runner.parameterize.train import checkpoint_path
 
