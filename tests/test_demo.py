@@ -27,9 +27,9 @@ SKILLS = ["jump", "vault", "drop-roll"]
 #: The obstacle's colour in a frame (build.OBSTACLE_RGBA, shaded), by course obstacle type;
 #: the character's tan (0.85, 0.62, 0.45) is none of them.
 COLOUR = {
-    "step": lambda r, g, b: (r - b > 90) & (r > 180) & (g > 100),  # orange
-    "vault": lambda r, g, b: (b - r > 80) & (b > 120),  # blue
-    "ledge": lambda r, g, b: (r - g > 80) & (r - b > 80) & (g < 120),  # red
+    "step": lambda r, g, b: (g - r > 35) & (g - b > 35),  # green
+    "vault": lambda r, g, b: (b - g > 35) & (r - g > 20),  # violet
+    "ledge": lambda r, g, b: (g - r > 45) & (b - r > 45) & (np.abs(g - b) < 25),  # teal
 }
 
 

@@ -205,7 +205,16 @@ def test_default_scene_from_none():
     assert model.opt.timestep == HumanoidConfig().timestep
 
 
-def test_obstacles_are_neutral_not_the_characters_colours():
-    """No obstacle shares the character's orange or the ghost's blue: grey, near-equal RGB."""
-    for kind, (r, g, b, _) in OBSTACLE_RGBA.items():
-        assert max(r, g, b) - min(r, g, b) < 0.1, kind
+def test_obstacles_are_not_the_characters_colours():
+    """No obstacle looks like the character's tan-orange or the ghost's blue, nor like another."""
+    from terrain_runner.render.video import GHOST_RGBA
+
+    character = (0.85, 0.62, 0.45)
+    cols = {k: np.array(v[:3]) for k, v in OBSTACLE_RGBA.items()}
+    for kind, c in cols.items():
+        for other in (character, GHOST_RGBA[:3]):
+            assert np.linalg.norm(c - np.array(other)) > 0.25, kind
+    kinds = list(cols)
+    for i, a in enumerate(kinds):
+        for b in kinds[i + 1 :]:
+            assert np.linalg.norm(cols[a] - cols[b]) > 0.2, (a, b)

@@ -34,13 +34,13 @@ from terrain_runner.character.humanoid import HumanoidConfig, add_floor, build_h
 from terrain_runner.world.course import OBSTACLE_TYPES, Course, get_course
 
 #: Colour of each obstacle type and of plain raised terrain (RGBA).
-#: Neutral stone and concrete tones, lighter than the blue-grey floor and told
-#: apart by lightness, so that no obstacle has the character's orange or the
+#: Muted green, violet and teal, told apart by hue (a picture shows which
+#: obstacle is which), and none of them the character's tan-orange or the
 #: ghost's blue.
 OBSTACLE_RGBA: dict[str, tuple[float, float, float, float]] = {
-    "step": (0.64, 0.61, 0.56, 1.0),
-    "vault": (0.76, 0.75, 0.72, 1.0),
-    "ledge": (0.56, 0.53, 0.49, 1.0),
+    "step": (0.40, 0.62, 0.38, 1.0),
+    "vault": (0.58, 0.44, 0.68, 1.0),
+    "ledge": (0.28, 0.56, 0.54, 1.0),
     "terrain": (0.62, 0.62, 0.58, 1.0),
 }
 #: Name of the course shipped as the default.
@@ -231,3 +231,8 @@ def scene_world_geoms(model: mujoco.MjModel) -> tuple[int, ...]:
         for g in range(model.ngeom)
         if model.geom_bodyid[g] == 0 and model.geom_conaffinity[g] and not model.geom_contype[g]
     )
+
+
+def scene_model(course: str) -> mujoco.MjModel:
+    """The compiled scene of a course (name or file), as the stages simulate it."""
+    return compile_scene(get_course(course))
