@@ -40,6 +40,9 @@ def test_soft_min_labels_weight_the_cheap_samples():
     # the fallen sample is ignored; temperature 0.2 × spread 1: weights 1 and e^-5
     w = np.exp(-5.0)
     assert y[0, 0] == pytest.approx(w / (1 + w))
+    # the standard deviation as the spread: std of (0, 1) is 0.5, so weights 1 and e^-10
+    y = soft_min_labels(acts, cost, fell, 0.2, "std")
+    assert y[0, 0] == pytest.approx(np.exp(-10.0) / (1 + np.exp(-10.0)))
     # every sample falls: the argmin
     y = soft_min_labels(acts, cost, np.ones((1, 3), bool), 0.2)
     assert y[0, 0] == 0.0
@@ -84,9 +87,25 @@ def test_foresight_is_deterministic_and_independent_of_the_batch(run_loop):
     np.testing.assert_allclose(alone.actions[0], a.actions[2], atol=1e-9)
     law = np.stack([ctl.law_action(a.boundary_states[:, g], g) for g in range(3)], axis=1)
     assert not np.allclose(a.actions, law)  # it chose samples somewhere, not only the law
-    # the cost of foresight is counted: N samples over 1 + lookahead fragments, plus the run
-    # (a sample that falls stops early)
-    assert 4 * 2 < a.physics_per_step <= 4 * 2 + 1
+    # the cost of foresight is counted: N samples over 1 + lookahead fragments (the run is
+    # the chosen sample's first fragment; a sample that falls stops early)
+    assert 4 * 2 - 1 < a.physics_per_step <= 4 * 2
+
+
+def test_the_run_is_the_chosen_candidates_own_simulation(run_loop):
+    """Undisturbed, the run reuses the chosen candidate's first fragment: the same states as
+    simulating it again (which a video, record_qpos, does)."""
+    loop, policy = run_loop
+    starts = perturb_states(loop.model, loop.ref.start_state, 2, np.random.default_rng(4))
+    ctl = ForesightController(loop, policy, ForesightConfig(samples=3, lookahead=1))
+    reused = ctl.run(starts, 3)
+    again = ctl.run(starts, 3, record_qpos=True)
+    np.testing.assert_array_equal(reused.boundary_states, again.boundary_states)
+    np.testing.assert_array_equal(reused.fall_step, again.fall_step)
+    # and the recorded steps end where the next fragment starts
+    np.testing.assert_array_equal(
+        again.qpos[:, loop.ref.F - 1], again.boundary_states[:, 1, 1 : 1 + loop.model.nq]
+    )
 
 
 def test_foresight_off_is_the_law_alone(run_loop):
@@ -118,8 +137,8 @@ def test_accept_threshold_spends_samples_only_where_the_law_is_poor(run_loop):
     never = ForesightController(loop, policy, ForesightConfig(samples=4, lookahead=1, accept=1e9))
     st = never.run(starts, 2)
     assert st.sampled.sum() == 0
-    # the check alone: one look-ahead rollout per fragment, plus the run
-    assert st.physics_per_step == pytest.approx(2 + 1)
+    # the check alone: one look-ahead rollout per fragment, whose first fragment is the run
+    assert st.physics_per_step == pytest.approx(2)
     always = ForesightController(loop, policy, ForesightConfig(samples=4, lookahead=1, accept=0))
     assert always.run(starts, 2).sampled.sum() == 4
 
@@ -172,5 +191,6 @@ def test_guided_cli_learns_resumes_and_the_harness_reports_the_controller(tmp_pa
         assert key in m, key
     assert set(m["push_success"]) == {"50", "100", "150", "200", "300"}
     assert m["realtime_factor_1core"] > 0
-    # two samples over two fragments, plus the run; samples that fall stop early
-    assert 3 < m["closed_loop"]["physics_per_step"] <= 2 * 2 + 1
+    # two samples over two fragments (plus the run itself when pushed: it is simulated
+    # again under the push); samples that fall stop early
+    assert 2 < m["closed_loop"]["physics_per_step"] <= 2 * 2 + 1

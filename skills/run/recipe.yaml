@@ -26,30 +26,19 @@ samcon:
   cycle_fragments: 8
   closure_weight: 20
   seed: 0
-# Feedback (terrain-runner feedback run): one linear law per control fragment,
-# distilled from sampling-based control with two DAgger rounds (method:
-# distill); 0 % over 20 cycles from noisy starts, median 1.7 cycles. The CMA-ES
-# route (method: cma, the learn settings below) is recorded in
-# feedback_checkpoint.npz and feedback_learning.png: median 1.5 cycles.
-# The CMA-ES settings: the paper's sets, s = {q_0, c, ċ, d}
-# and a = {swing hip, stance hip, waist}, r = 3, acting at fragment starts.
-# CMA-ES with noisy starts in every generation, a curriculum on the noise
-# (0.4 of the test's at the 2-cycle stage halved the median cost after 60
-# generations against full noise from the start), full matrix first, then
-# factored. Turning costs 10 per rad per cycle: at Eq. 8's default of 2 the
-# first policies survived by turning 46 deg a cycle.
+# Feedback (terrain-runner feedback run): the run controller is a weak
+# linear law plus one step of sampled foresight (docs/feedback.md).
+# The law (method: guided): one ridge fit per 0.1 s fragment on the paper's
+# sensors s = {q_0, c, ċ, d} and actions a = {swing hip, stance hip, waist},
+# refitted over 6 rounds on soft-min labels of 32 Gaussian samples (σ 0.15)
+# around the law itself, each scored over its fragment plus 0.3 s with the law
+# acting in the look-ahead; the teacher executes the labels. Temperature 0.2 ×
+# the samples' cost standard deviation (spread: std): with the range instead,
+# the law ran 1.4 cycles alone and foresight around it 8.5 of 20 (N = 8).
+# Foresight: at every fragment, the law's action and 7 Gaussian offsets of it
+# (σ 0.1 rad), each simulated over the fragment plus 0.3 s, the cheapest applied.
 feedback:
   control_steps: 50
-  method: distill
-  distill: {starts: 100, samples: 48, lookahead: 2, cycles: 3, ridge: 3.0, dagger_rounds: 2, dagger_cycles: 10, seed: 0}
-  learn:
-    stages: [2, 5, 10, 20]
-    stage_noise: [0.4, 0.7, 1.0, 1.0]
-    full_generations: 400
-    refine_generations: 100
-    popsize: 16
-    trials: 8
-    sigma0: 0.2
-    resample_every: 3
-    weights: {turn: 10.0, speed: 2.0}
-    seed: 0
+  method: guided
+  guided: {rounds: 6, starts: 24, fragments: 40, samples: 32, sigma: 0.15, lookahead: 3, temperature: 0.2, spread: std, ridge: 3.0, seed: 0}
+  foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}

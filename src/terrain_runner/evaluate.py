@@ -63,6 +63,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=200,
         help="feedback: trials per condition (200); parameterize: per grid point (100)",
     )
+    p.add_argument(
+        "--push-trials",
+        type=int,
+        help="feedback: trials per push force (default: --trials); a run under foresight costs "
+        "tens of simulations per step, so its pushes may be measured on fewer trials",
+    )
     p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(

@@ -164,7 +164,13 @@ def realtime_factor_1core(folder, starts: np.ndarray, n_fragments: int) -> dict:
 
 
 def feedback_metrics(
-    folder, *, trials: int = 200, seed: int = 0, progress=None, noise_scale: float = 1.0
+    folder,
+    *,
+    trials: int = 200,
+    seed: int = 0,
+    progress=None,
+    noise_scale: float = 1.0,
+    push_trials: int | None = None,
 ) -> dict:
     """The harness; ``noise_scale`` scales the start noise (1: the issue's σ).
 
@@ -178,7 +184,12 @@ def feedback_metrics(
     fcfg = setup.foresight_config()
     if fcfg is not None and ref.cyclic:
         return _foresight_metrics(
-            folder, trials=trials, seed=seed, progress=progress, noise_scale=noise_scale
+            folder,
+            trials=trials,
+            seed=seed,
+            progress=progress,
+            noise_scale=noise_scale,
+            push_trials=push_trials,
         )
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = make_loop(skill, model, ref, setup)
@@ -197,8 +208,9 @@ def feedback_metrics(
 
     rng = np.random.default_rng(seed)
     noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
-    clean = np.repeat(ref.start_state[None], trials, axis=0)
-    pushes = _pushes(rng, trials, *window)
+    pt = trials if push_trials is None else push_trials
+    clean = np.repeat(ref.start_state[None], pt, axis=0)
+    pushes = _pushes(rng, pt, *window)
     out: dict = {
         "skill": skill,
         "stage": "feedback",
@@ -229,7 +241,9 @@ def feedback_metrics(
     return _interface(out)
 
 
-def _foresight_metrics(folder, *, trials: int, seed: int, progress, noise_scale: float) -> dict:
+def _foresight_metrics(
+    folder, *, trials: int, seed: int, progress, noise_scale: float, push_trials: int | None
+) -> dict:
     """The run's harness for a law under foresight: open loop, law alone, controller."""
     from tqdm import tqdm
 
@@ -243,17 +257,23 @@ def _foresight_metrics(folder, *, trials: int, seed: int, progress, noise_scale:
     G = RUN_CYCLES * ref.K
     rng = np.random.default_rng(seed)
     noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
-    clean = np.repeat(ref.start_state[None], trials, axis=0)
-    pushes = _pushes(rng, trials, cycle_steps, 4 * cycle_steps)
+    pt = trials if push_trials is None else push_trials
+    clean = np.repeat(ref.start_state[None], pt, axis=0)
+    pushes = _pushes(rng, pt, cycle_steps, 4 * cycle_steps)
     out: dict = {
         "skill": skill,
         "stage": "feedback",
         "trials": trials,
+        "push_trials": pt,
         "seed": seed,
         "noise_scale": noise_scale,
         "cycles_goal": RUN_CYCLES,
         "controller": {"law": setup.method, "foresight": fcfg.to_dict()},
     }
+    # first, while nothing else of this harness runs: one run at a time on one thread
+    out.update(realtime_factor_1core(folder, noisy[: min(4, trials)], G))
+    if progress:
+        progress(f"real-time factor on one core: {out['realtime_factor_1core']:.2f}")
     t0 = time.process_time()
     M, a_hat = [Mk[None] for Mk in policy.M], policy.a_hat[None]
     for mode, MM, aa in (("open_loop", None, None), ("law_only", M, a_hat)):
@@ -304,8 +324,6 @@ def _foresight_metrics(folder, *, trials: int, seed: int, progress, noise_scale:
     )
     out["closed_loop"] = res
     out["core_seconds_eval"] = time.process_time() - t0
-    n_rt = min(4, trials)
-    out.update(realtime_factor_1core(folder, noisy[:n_rt], G))
     out = _interface(out)
     out["median_cycles"] = res["start_noise_median_cycles"]
     out["success_rate_noise_law_only"] = out["law_only"]["start_noise_success"]
@@ -322,6 +340,8 @@ def run_feedback(args: argparse.Namespace) -> int:
     require_policy(folder)
     if args.trials < 1:
         raise InputError("--trials", "must be at least 1")
+    if args.push_trials is not None and args.push_trials < 1:
+        raise InputError("--push-trials", "must be at least 1")
     if args.noise_scale < 0:
         raise InputError("--noise-scale", "must be >= 0")
     if args.record and args.noise_scale != 1.0:
@@ -329,6 +349,7 @@ def run_feedback(args: argparse.Namespace) -> int:
     metrics = feedback_metrics(
         folder,
         trials=args.trials,
+        push_trials=args.push_trials,
         seed=args.seed,
         progress=None if args.quiet else print,
         noise_scale=args.noise_scale,

@@ -156,7 +156,10 @@ class ForesightController:
             return L
         return max(0, min(L, self.loop.ref.K - 1 - g))
 
-    def _cost(self, states: np.ndarray, g: int, actions: np.ndarray, horizon: int) -> np.ndarray:
+    def _cost(self, states: np.ndarray, g: int, actions: np.ndarray, horizon: int):
+        """Each candidate's cost, the state it reaches after its first fragment (NaN if it
+        fell there) and the step of a fall in that fragment (or -1)."""
+        F = self.loop.ref.F
         e = self.loop.simulate(
             states,
             1 + horizon,
@@ -164,18 +167,29 @@ class ForesightController:
             a_hat=self._a,
             start_fragment=g,
             first_action=actions,
+            record_states=True,
         )
-        return e.deviation + self.cfg.fall_cost * (e.fall_step >= 0)
+        per_frag = F // self.loop.control_steps
+        first_fall = np.where((e.fall_step >= 0) & (e.fall_step < F), e.fall_step, -1)
+        return (
+            e.deviation + self.cfg.fall_cost * (e.fall_step >= 0),
+            e.states[:, per_frag],
+            first_fall,
+        )
 
     def noise(self, g: int, b: int) -> np.ndarray:
         """Standard-normal draws ``(b, samples − 1, m)`` of fragment ``g`` (row i: run i)."""
         rng = np.random.default_rng([self.cfg.seed, g])
         return rng.standard_normal((b, max(self.cfg.samples - 1, 0), self.loop.structure.m))
 
-    def choose(
-        self, states: np.ndarray, g: int, noise: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The actions to apply at fragment ``g`` for ``(b, nstate)`` states, and which were sampled.
+    def choose(self, states: np.ndarray, g: int, noise: np.ndarray | None = None):
+        """What to apply at fragment ``g`` for ``(b, nstate)`` states.
+
+        Returns ``(actions, sampled, next_state, first_fall)``: the chosen
+        actions, which rows sampled, and, from the chosen candidate's own
+        simulation, the state after the fragment (NaN where foresight is off)
+        and the step of a fall within it (or -1). Without a disturbance the
+        run reaches exactly that state, so it need not be simulated again.
 
         ``noise`` holds each state's standard-normal draws (see :meth:`noise`),
         so that a run's samples do not depend on which other runs share the batch.
@@ -184,33 +198,41 @@ class ForesightController:
         base = self.law_action(states, g)
         b = len(states)
         sampled = np.zeros(b, bool)
+        nxt = np.full_like(states, np.nan)
+        first_fall = np.full(b, -1)
         if not self.sampling:
-            return base, sampled
+            return base, sampled, nxt, first_fall
         horizon = self._horizon(g)
         todo = np.arange(b)
-        c0 = None
         if cfg.accept is not None:
-            c0 = self._cost(states, g, base, horizon)
+            c0, nxt, first_fall = self._cost(states, g, base, horizon)
             todo = np.flatnonzero(c0 >= cfg.accept)
         if len(todo) == 0:
-            return base, sampled
+            return base, sampled, nxt, first_fall
         if noise is None:
             noise = self.noise(g, b)
         off = cfg.sigma * noise[todo]
         cand = np.clip(base[todo, None, :] + off, -s.action_limit, s.action_limit)
-        if c0 is None:
+        if cfg.accept is None:
             cand = np.concatenate([base[todo, None, :], cand], axis=1)
-        n = cand.shape[1]
-        cost = self._cost(
+        n, k = cand.shape[1], len(todo)
+        cost, ends, falls = self._cost(
             np.repeat(states[todo], n, axis=0), g, cand.reshape(-1, s.m), horizon
-        ).reshape(len(todo), n)
-        if c0 is not None:  # the law's own action was scored in the check
+        )
+        cost, ends, falls = cost.reshape(k, n), ends.reshape(k, n, -1), falls.reshape(k, n)
+        if cfg.accept is not None:  # the law's own action was scored in the check
             cand = np.concatenate([base[todo, None, :], cand], axis=1)
             cost = np.concatenate([c0[todo, None], cost], axis=1)
+            ends = np.concatenate([nxt[todo, None], ends], axis=1)
+            falls = np.concatenate([first_fall[todo, None], falls], axis=1)
+        best = cost.argmin(axis=1)
+        rows = np.arange(k)
         out = base.copy()
-        out[todo] = cand[np.arange(len(todo)), cost.argmin(axis=1)]
+        out[todo] = cand[rows, best]
+        nxt[todo] = ends[rows, best]
+        first_fall[todo] = falls[rows, best]
         sampled[todo] = True
-        return out, sampled
+        return out, sampled, nxt, first_fall
 
     def run(
         self,
@@ -248,30 +270,37 @@ class ForesightController:
                 break
             bstates[ids, g] = state[ids]
             gg = start_fragment + g
-            a, smp = self.choose(state[ids], gg, self.noise(gg, b)[ids])
-            actions[ids, g] = a
-            sampled[ids] += smp
-            frags[ids] += 1
             p = None
             if push is not None:
                 p = Push(start=push.start[ids] - g * F, force=push.force[ids], steps=push.steps)
-            e = loop.simulate(
-                state[ids],
-                1,
-                M=self._M,
-                a_hat=self._a,
-                push=p,
-                start_fragment=gg,
-                first_action=a if self.sampling else None,  # off: the law's own path
-                record_steps=record_qpos,
-            )
-            if record_qpos:
-                qpos[ids, g * F : (g + 1) * F] = e.steps["qpos"]
+            frags[ids] += 1
+            a, smp, nxt, first_fall = self.choose(state[ids], gg, self.noise(gg, b)[ids])
+            actions[ids, g] = a
+            sampled[ids] += smp
             applied += len(ids) * F
-            fell = e.fall_step >= 0
-            fall[ids[fell]] = g * F + e.fall_step[fell]
-            alive[ids[fell]] = False
-            state[ids] = e.end_state
+            if self.sampling and p is None and not record_qpos:
+                # undisturbed, the run is the chosen candidate's first fragment, already simulated
+                fell = first_fall >= 0
+                fall[ids[fell]] = g * F + first_fall[fell]
+                alive[ids[fell]] = False
+                state[ids[~fell]] = nxt[~fell]
+            else:
+                e = loop.simulate(
+                    state[ids],
+                    1,
+                    M=self._M,
+                    a_hat=self._a,
+                    push=p,
+                    start_fragment=gg,
+                    first_action=a if self.sampling else None,  # off: the law's own path
+                    record_steps=record_qpos,
+                )
+                if record_qpos:
+                    qpos[ids, g * F : (g + 1) * F] = e.steps["qpos"]
+                fell = e.fall_step >= 0
+                fall[ids[fell]] = g * F + e.fall_step[fell]
+                alive[ids[fell]] = False
+                state[ids] = e.end_state
             if progress is not None:
                 progress(g + 1, G)
         ids = np.flatnonzero(alive)

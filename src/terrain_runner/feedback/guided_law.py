@@ -23,6 +23,12 @@ weak alone (about two run cycles) and is meant to be run under
 Rounds are resumable: the labels of every finished round are checkpointed,
 and a run with the same label settings continues from them. Everything is
 deterministic from ``seed``.
+
+Measured and not kept: CMA-ES on the law's own survival, over one correction
+(ΔM, Δâ) shared by every fragment's law and seeded at the guided fit, doubles
+what the law survives alone (median 1.3 → 2.6 cycles in 10-60 generations) but
+makes it a worse model inside the look-ahead: foresight around it ran a
+median 6.6 cycles against 8.5 around the guided fit (docs/feedback.md).
 """
 
 from __future__ import annotations
@@ -56,6 +62,7 @@ class GuidedLawConfig:
     sigma: float = 0.15
     lookahead: int = 3
     temperature: float = 0.2
+    spread: str = "range"
     ridge: float = 3.0
     fall_cost: float = 50.0
     eval_starts: int = 24
@@ -81,12 +88,19 @@ class GuidedLawConfig:
         return d
 
 
-def soft_min_labels(actions: np.ndarray, cost: np.ndarray, fell: np.ndarray, temperature: float):
+def soft_min_labels(
+    actions: np.ndarray,
+    cost: np.ndarray,
+    fell: np.ndarray,
+    temperature: float,
+    spread: str = "range",
+):
     """Per row, the soft-min weighted mean of ``actions`` ``(n, N, m)`` by ``cost`` ``(n, N)``.
 
-    The temperature is ``temperature`` × (max − min) of the costs of the
-    samples that did not fall; a row where every sample falls gets the
-    plain argmin, one where none differs the mean.
+    The temperature is ``temperature`` × the spread of the costs of the
+    samples that did not fall: their range (max − min) or, with
+    ``spread="std"``, their standard deviation (sharper weights). A row where
+    every sample falls gets the plain argmin, one where none differs the mean.
     """
     n = len(cost)
     out = np.empty((n, actions.shape[2]))
@@ -96,11 +110,11 @@ def soft_min_labels(actions: np.ndarray, cost: np.ndarray, fell: np.ndarray, tem
             out[i] = actions[i, cost[i].argmin()]
             continue
         c = cost[i, ok]
-        spread = c.max() - c.min()
-        if spread <= 0:
+        width = c.max() - c.min() if spread == "range" else c.std()
+        if width <= 0:
             out[i] = actions[i, ok].mean(axis=0)
             continue
-        w = np.exp(-(c - c.min()) / (temperature * spread))
+        w = np.exp(-(c - c.min()) / (temperature * width))
         out[i] = (w[:, None] * actions[i, ok]).sum(axis=0) / w.sum()
     return out
 
@@ -187,7 +201,7 @@ class GuidedLaw:
             )
             fell = (e.fall_step >= 0).reshape(len(ids), N)
             cost = (e.deviation + cfg.fall_cost * (e.fall_step >= 0)).reshape(len(ids), N)
-            y = soft_min_labels(cand, cost, fell, cfg.temperature)
+            y = soft_min_labels(cand, cost, fell, cfg.temperature, cfg.spread)
             xs.append(x)
             ys.append(y)
             ks.append(np.full(len(ids), k))

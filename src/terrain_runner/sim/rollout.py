@@ -78,17 +78,25 @@ class BatchRollout:
         self.nthread = default_threads() if nthread is None else int(nthread)
         if self.nthread < 1:
             raise ValueError(f"nthread must be >= 1, got {nthread}")
-        self._batch: mujoco.batch.Batch | None = None
+        self._batches: dict[int, mujoco.batch.Batch] = {}
         self._site_ids = site_ids(model, SENSOR_SITES)
         self.nstate = state_size(model)
         if self.nstate != 1 + model.nq + model.nv:
             # activations, history or plugin state would need their own rows
             raise ValueError("BatchRollout supports models whose state is time, qpos and qvel")
 
+    #: Batch sizes kept ready: a controller that alternates between a few sizes
+    #: (candidates, then the run) does not rebuild its batch at every call.
+    KEEP_BATCHES = 4
+
     def _get_batch(self, n: int) -> mujoco.batch.Batch:
-        if self._batch is None or self._batch.nsim != n:
-            self._batch = mujoco.batch.Batch(self.model, nsim=n, nthread=self.nthread)
-        return self._batch
+        batch = self._batches.pop(n, None)
+        if batch is None:
+            batch = mujoco.batch.Batch(self.model, nsim=n, nthread=self.nthread)
+        self._batches[n] = batch  # most recently used last
+        while len(self._batches) > self.KEEP_BATCHES:
+            self._batches.pop(next(iter(self._batches)))
+        return batch
 
     def rollout(
         self,
