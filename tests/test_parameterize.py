@@ -202,7 +202,8 @@ def test_parameterize_run_says_why_not(capsys):
     from terrain_runner.cli import main
 
     assert main(["parameterize", "run"]) == 2
-    assert "run feedback controller" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "speed x turning family" in err and "not built yet" in err
 
 
 def test_play_obstacle_height_runs_the_family_beside_the_base(tmp_path):

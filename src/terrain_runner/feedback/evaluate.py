@@ -294,17 +294,27 @@ def _foresight_metrics(
     conditions = [("start noise", noisy, None)] + [
         (f"push {f:.0f} N", clean, pushes[f]) for f in PUSH_FORCES
     ]
+    # progress in trial-fragments, so that the ETA weighs the noise test's 200
+    # trials and each push force's fewer alike
     bar = tqdm(
-        total=len(conditions) * G,
+        total=sum(len(s) for _, s, _ in conditions) * G,
         desc=f"{skill}: law + foresight",
-        unit="fragment",
+        unit="trial-fragment",
+        unit_scale=True,
         dynamic_ncols=True,
         disable=progress is None,
     )
     res, rates, stats = {}, [], []
-    for i, (name, starts, push) in enumerate(conditions):
-        st = ctl.run(starts, G, push=push, progress=lambda g, _G: bar.update(1))
-        bar.n = (i + 1) * G  # runs that all fell end early
+    done = 0
+    for name, starts, push in conditions:
+        n = len(starts)
+
+        def tick(_g, _G, n=n):
+            bar.update(n)
+
+        st = ctl.run(starts, G, push=push, progress=tick)
+        done += len(starts) * G
+        bar.n = done  # runs that all fell end early
         bar.refresh()
         stats.append(st)
         if push is None:

@@ -80,8 +80,9 @@ def load_family(folder: Path, *, nthread: int | None = None):
     if is_cyclic(recipe.skill):
         raise InputError(
             recipe_path,
-            "the run's speed x turning family needs a run feedback controller that survives "
-            "20 cycles; the committed one falls after a median 1.7 cycles (see docs/feedback.md)",
+            "the run's speed x turning family (paper §4.1) is not built yet; the run "
+            "controller it will start from is the recipe's law under foresight "
+            "(see docs/parameterize.md)",
         )
     try:
         cfg = FamilyConfig.for_skill(recipe.skill, recipe.parameterize)
