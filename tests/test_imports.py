@@ -2,11 +2,12 @@
 
 The graph is read from the source with :mod:`ast` (top-level and function-local
 imports alike, since a lazy import is a dependency too); nothing is imported.
-Stages, lowest first: the building blocks (character, motion, world, sim, the
-low-level video of render) < tracking < feedback < parameterize < plan and
-playback; the command modules (those ``cli.COMMANDS`` names, the ``cli`` and the
-``evaluate`` dispatcher) sit on top: they may import any stage, while a stage's
-library modules import only their own stage and those below.
+Stages, lowest first: the building blocks (the skills' rules and task checks,
+character, motion, world, sim, the low-level video of render) < tracking <
+feedback < parameterize < plan and playback; the command modules (those
+``cli.COMMANDS`` names, the ``cli`` and the ``evaluate`` dispatcher) sit on top:
+they may import any stage, while a stage's library modules import only their
+own stage and those below.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ PACKAGE = "terrain_runner"
 RANKS = {
     "terrain_runner": 0,  # __init__, errors
     "terrain_runner.skills": 1,  # each skill's rules: plain data every stage reads
+    "terrain_runner.tasks": 1,  # each clearing skill's task checks, on plain arrays
     "terrain_runner.character": 1,
     "terrain_runner.motion": 1,
     "terrain_runner.world": 1,

@@ -11,16 +11,16 @@ from pathlib import Path
 
 import numpy as np
 
-import terrain_runner.feedback.clearing as clearing
 from terrain_runner.parameterize.train import load_family
+from terrain_runner.tasks import JumpTask
 
 skill = sys.argv[1] if len(sys.argv) > 1 else "jump"
 heights = [float(h) for h in (sys.argv[2] if len(sys.argv) > 2 else "0.21,0.26,0.31").split(",")]
 f = load_family(Path("skills") / skill)
 starts = f.noisy_starts(40, np.random.default_rng(0))
-saved = clearing.ON_TOP_WINDOW_S
+saved = JumpTask.ON_TOP_WINDOW_S  # the closed-loop check's window
 for window in (0.1, 0.3):
-    clearing.ON_TOP_WINDOW_S = window
+    JumpTask.ON_TOP_WINDOW_S = window
     rates = [f"{h:g} m {f.simulate(h, f.zero()[None], starts)['ok'].mean():.1%}" for h in heights]
     print(f"window {window:g} s: " + ", ".join(rates))
-clearing.ON_TOP_WINDOW_S = saved
+JumpTask.ON_TOP_WINDOW_S = saved

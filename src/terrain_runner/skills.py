@@ -3,10 +3,10 @@
 Every stage asks :data:`SKILL_RULES` instead of testing a skill's name: whether
 it is cyclic (a run cycle to repeat) or clears an obstacle, which bodies may
 touch the world, its closed loop's fall rule, its feedback phases, the paper's
-feedback sets (§3) and its height family (§4). Only plain data lives here, so
-that every stage may import it; the task checks themselves are code of their
-stages (:func:`terrain_runner.tracking.evaluate.task_success`,
-:class:`terrain_runner.feedback.clearing.ClearingTask`).
+feedback sets (§3), its height family (§4) and where its obstacle's ground
+lies (whether it lands on the obstacle, or starts on it). Only plain data lives
+here, so that every stage may import it; each clearing skill's task checks are
+in :mod:`terrain_runner.tasks`, one class per skill.
 """
 
 from __future__ import annotations
@@ -41,6 +41,12 @@ class SkillRules:
       heights, explore_heights, alpha: the height family (§4): its range (m),
         how far beyond it continuation may explore, whether α is used; None
         for a skill without one.
+      lands_on_obstacle: the ground beyond the obstacle's near side is its top
+        (the jump ends on the step).
+      starts_on_obstacle: the obstacle is the start platform, its top the
+        ground up to its far side (the drop-roll's ledge): a course at another
+        height starts at that height, and so do the starts.
+      Neither: the floor is the ground throughout (the vault goes over its box).
     """
 
     name: str
@@ -56,6 +62,14 @@ class SkillRules:
     heights: tuple[float, float] | None = None
     explore_heights: tuple[float, float] | None = None
     alpha: bool = True
+    lands_on_obstacle: bool = False
+    starts_on_obstacle: bool = False
+
+    def __post_init__(self) -> None:
+        if self.lands_on_obstacle and self.starts_on_obstacle:
+            raise ValueError(
+                f"{self.name}: a skill lands on its obstacle or starts on it, not both"
+            )
 
 
 RUN = SkillRules(
@@ -82,6 +96,7 @@ JUMP = SkillRules(
     feedback_sensors=(RUN_SENSORS + ("swing_foot",),),
     heights=(0.1, 0.7),
     explore_heights=(0.05, 1.0),
+    lands_on_obstacle=True,
 )
 #: Vault (§3): three phases (reach; over the box; landing), the jump's sets
 #: plus the hands in phase 1, and the knees and the supporting (left) shoulder
@@ -120,6 +135,7 @@ DROP_ROLL = SkillRules(
     heights=(0.9, 2.0),
     explore_heights=(0.5, 3.0),
     alpha=False,
+    starts_on_obstacle=True,
 )
 
 #: Every skill's rules, by name.

@@ -2,7 +2,8 @@
 
 A clearing skill's reference is its whole tracked clip (no cycle). A trial
 succeeds when it does the skill's task, as the tracking issue defines it, and
-ends balanced and ready to run:
+ends balanced and ready to run. Each skill's own criteria are its
+:mod:`terrain_runner.tasks` class's ``closed_loop``:
 
 - jump: no body but the feet touches anything, and a foot stood on the step
   top in the clip's last 0.3 s (one running step: it ends running on the step);
@@ -35,6 +36,7 @@ from terrain_runner.motion import quat
 from terrain_runner.sim.features import SENSOR_SITES
 from terrain_runner.sim.simulation import split_state
 from terrain_runner.skills import SKILL_RULES
+from terrain_runner.tasks import ClosedLoopEnd, JumpTask, ground_under, task_for
 from terrain_runner.tracking import artifact
 
 #: Bodies that may touch the world without it being a fall, per skill.
@@ -42,11 +44,9 @@ ALLOWED = {n: r.allowed_contacts for n, r in SKILL_RULES.items() if r.fall_heigh
 #: Root height (m) below which a trial has fallen, per skill (the roll takes
 #: the pelvis down to 8.5 cm: it is judged by how it ends).
 FALL_HEIGHT = {n: r.fall_height for n, r in SKILL_RULES.items() if r.fall_height is not None}
-#: The jump's last seconds in which a foot must have stood on the step top:
-#: one running step (the clip ends running on the step, so its last 0.1 s may
-#: be a flight phase; on a lower or higher step than the clip's the flight
-#: falls earlier or later).
-ON_TOP_WINDOW_S = 0.3
+#: The jump's last seconds in which a foot must have stood on the step top
+#: (:attr:`terrain_runner.tasks.JumpTask.ON_TOP_WINDOW_S`).
+ON_TOP_WINDOW_S = JumpTask.ON_TOP_WINDOW_S
 _SOLES = [SENSOR_SITES.index(n) for n in ("right_toe", "right_heel", "left_toe", "left_heel")]
 _HANDS = [SENSOR_SITES.index(n) for n in ("right_wrist", "left_wrist")]
 
@@ -102,6 +102,7 @@ class ClearingTask:
         w_action: float = 1.0,
     ):
         self.skill = skill
+        self.criteria = task_for(skill)  # the skill's task criteria
         self.loop = loop
         self.model = loop.model
         self.obstacle = obstacle(loop.model)
@@ -114,14 +115,12 @@ class ClearingTask:
         self.ref_end_tilt = quat.to_rotvec(self._tilt(q[:, 3:7]))[0]
 
     def _ground(self, x: float | np.ndarray) -> np.ndarray:
+        """Height (m) of the ground under ``x``: the skill's rules say which (:func:`ground_under`)."""
         x = np.asarray(x, float)
         o = self.obstacle
-        if o is None or self.skill == "vault":
+        if o is None:
             return np.zeros_like(x)
-        if self.skill == "jump":
-            return np.where(x >= o.x0, o.top, 0.0)
-        # drop-roll: the ledge is the obstacle; the ground beyond it is the floor
-        return np.where(x <= o.x1, o.top, 0.0)
+        return ground_under(SKILL_RULES[self.skill], x, x0=o.x0, x1=o.x1, top=o.top)
 
     @staticmethod
     def _tilt(q: np.ndarray) -> np.ndarray:
@@ -133,8 +132,6 @@ class ClearingTask:
     def check(self, ep: Episode) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """``(b,)`` success, and the per-criterion details."""
         st = ep.steps
-        S = st["root"].shape[1]
-        last = max(1, int(round(ON_TOP_WINDOW_S / self.loop.ref.dt)))
         alive = ep.survived
         _, q, _ = split_state(self.model, ep.end_state)
         height = q[:, 2] - self._ground(q[:, 0])
@@ -143,32 +140,20 @@ class ClearingTask:
         ready = (height > 0.8 * self.ref_end_height) & (tilt_err < 25.0)
         d = {"no_fall": alive, "upright_at_end": ready}
         o = self.obstacle
-        if self.skill == "jump":
-            soles = st["sites"][:, S - last :, _SOLES, 2]
-            feet_down = st["contacts"][:, S - last :][
-                :, :, [skeleton.BODY_NAMES.index(b) for b in skeleton.FOOT_BODIES]
-            ].any(-1)
-            on_top = (np.abs(soles - o.top) < 0.04).any(-1) & feet_down
-            d["foot_on_step_top"] = on_top.any(1)
-            ok = alive & ready & d["foot_on_step_top"]
-        elif self.skill == "vault":
-            touch = self._box_touch(ep)
-            hands = touch[:, :, [skeleton.BODY_NAMES.index(b) for b in skeleton.HAND_BODIES]].any(
-                -1
-            )
-            hand_z = st["sites"][:, :, _HANDS, 2].min(-1)
-            d["hand_on_box"] = (hands & (hand_z > o.top - 0.1)).any(1)
-            others = [i for i, b in enumerate(skeleton.BODY_NAMES) if b not in skeleton.HAND_BODIES]
-            d["nothing_else_on_box"] = ~touch[:, :, others].any((1, 2))
-            d["landed_beyond_box"] = q[:, 0] > o.x1
-            ok = (
-                alive & ready & d["hand_on_box"] & d["nothing_else_on_box"] & d["landed_beyond_box"]
-            )
-        else:  # drop-roll
-            last3 = max(1, int(round(0.3 / self.loop.ref.dt)))
-            others = [i for i, b in enumerate(skeleton.BODY_NAMES) if b not in skeleton.FOOT_BODIES]
-            d["only_feet_at_end"] = ~st["contacts"][:, S - last3 :, others].any((1, 2))
-            ok = alive & ready & d["only_feet_at_end"]
+        end = ClosedLoopEnd(
+            contacts=st["contacts"],
+            sole_z=st["sites"][:, :, _SOLES, 2],
+            hand_z=st["sites"][:, :, _HANDS, 2],
+            box_touch=self._box_touch(ep) if self.criteria.needs_box_touch else None,
+            end_x=q[:, 0],
+            ok=alive & ready,
+            dt=self.loop.ref.dt,
+            x0=None if o is None else o.x0,
+            x1=None if o is None else o.x1,
+            top=None if o is None else o.top,
+        )
+        ok, more = self.criteria.closed_loop(end)
+        d.update(more)
         return ok, d
 
     def _box_touch(self, ep: Episode) -> np.ndarray:

@@ -215,6 +215,7 @@ class HeightFamily:
         self.folder = Path(self.folder)
         skill, track, model, ref, setup = load_setup(self.folder)
         self.skill, self.ref, self.setup = skill, ref, setup
+        self.rules = SKILL_RULES[skill]
         self.policy = FeedbackPolicy.load(self.folder / POLICY_FILE, setup.structure)
         self.course = get_course(track["config"]["course"])
         if len(self.course.obstacles) != 1:
@@ -315,7 +316,7 @@ class HeightFamily:
         """The skill's course with its obstacle at height ``h``."""
         o = self.course.obstacles[0]
         c = dataclasses.replace(self.course, obstacles=(dataclasses.replace(o, height=h),))
-        if self.skill == "drop-roll":  # the ledge is the start platform
+        if self.rules.starts_on_obstacle:  # the ledge is the start platform
             c = dataclasses.replace(c, start_height=h)
         return c
 
@@ -363,7 +364,7 @@ class HeightFamily:
         ref = loop.ref
         idx = np.arange(0, ref.K * ref.F + 1, loop.control_steps)
         g = np.zeros(len(idx))
-        if self.skill not in ("jump", "drop-roll"):
+        if not (self.rules.lands_on_obstacle or self.rules.starts_on_obstacle):
             return g
         frag = np.minimum(idx // ref.F, ref.K - 1)
         sens = loop.sense(ref.states[idx], ref.stance[frag], loop.frame_heading)
@@ -371,7 +372,7 @@ class HeightFamily:
         floor = low.min()
         up = low > floor + 0.7 * self.h0
         down = low < floor + 0.03
-        if self.skill == "jump":
+        if self.rules.lands_on_obstacle:
             k1 = int(np.argmax(up)) if up.any() else len(g) - 1
             k0 = max([k for k in range(k1) if down[k]], default=0)
             g[k1:] = 1.0
@@ -417,7 +418,7 @@ class HeightFamily:
         dv = np.repeat(z[:, -1], n)
         out[:, 1] -= du  # qpos x: further from the obstacle
         out[:, 1 + nq] += dv  # root velocity along the course
-        if self.skill == "drop-roll":
+        if self.rules.starts_on_obstacle:  # the start is on the ledge
             out[:, 3] += h - self.h0
         return out
 
@@ -488,14 +489,13 @@ class HeightFamily:
         """
         o = task.obstacle
         b = len(ep.end_state)
-        if o is None or self.skill == "drop-roll":
+        if o is None:
             return np.zeros(b)
         soles = np.nan_to_num(ep.steps["sites"][:, :, _SOLES, :], nan=-1e3)
         x, zz = soles[..., 0], soles[..., 2]
-        if self.skill == "jump":
-            where = x > o.x0 - 0.02
-            below = np.clip(o.top - 0.01 - zz, 0.0, 0.3)
-        else:
-            where = (x > o.x0) & (x < o.x1)
-            below = np.clip(o.top + 0.03 - zz, 0.0, 0.5)
+        # the skill's own terms (terrain_runner.tasks): where a sole must clear, by how much
+        terms = task.criteria.sole_clearance(x, zz, x0=o.x0, x1=o.x1, top=o.top)
+        if terms is None:
+            return np.zeros(b)
+        where, below = terms
         return np.where(where & (zz > -100), below, 0.0).max(axis=(1, 2))

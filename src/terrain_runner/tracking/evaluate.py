@@ -26,6 +26,7 @@ from terrain_runner.errors import InputError
 from terrain_runner.motion.kinematics import forward_kinematics
 from terrain_runner.sim.rollout import BatchRollout
 from terrain_runner.skills import SKILL_RULES, is_cyclic
+from terrain_runner.tasks import TrackedClip, task_for
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.metrics import closure, contact_timing, fell, tracking_errors
 
@@ -70,9 +71,13 @@ def track_metrics(
 #: Bodies that may touch the world during each skill without it counting as a fall.
 ALLOWED_CONTACTS = {name: rules.allowed_contacts for name, rules in SKILL_RULES.items()}
 STANDING_FRACTION = 0.8
+#: Steps between the contact samples of :func:`body_geom_contacts`.
+CONTACT_EVERY = 5
 
 
-def body_geom_contacts(model, start_state, ctrl, F: int, *, every: int = 5) -> list[set]:
+def body_geom_contacts(
+    model, start_state, ctrl, F: int, *, every: int = CONTACT_EVERY
+) -> list[set]:
     """Per ``every``-th step, the (body, world geom, contact height) touches of a replay.
 
     The same fragment-wise simulation as :func:`artifact.replay` (warm-start
@@ -103,7 +108,11 @@ def task_success(
     *,
     course: str = "flat",
 ) -> tuple[bool, dict]:
-    """Whether the tracked skill did its job on its course (issue criteria, §3)."""
+    """Whether the tracked skill did its job on its course (issue criteria, §3).
+
+    The run's task is not to fall; a clearing skill's criteria are its
+    :mod:`terrain_runner.tasks` class's ``track``.
+    """
     standing = STANDING_FRACTION * HumanoidConfig().standing_root_height
     if is_cyclic(skill):
         return fall is None, {"fell": fall is not None}
@@ -111,49 +120,22 @@ def task_success(
     ground_end = _ground_below(course, rep.qpos[-1, :2])
     end_height = float(rep.qpos[-1, 2] - ground_end)
     details: dict = {"fell": fall is not None, "final_root_height_above_ground_m": end_height}
-    if skill == "jump":
-        step = [g for g in _obstacle_geoms(model) if "step" in g]
-        top = max(model.geom(g).pos[2] + model.geom(g).size[2] for g in step) if step else None
-        last = touches[-max(1, len(touches) // 20) :]
-        on_top = any(
-            b in skeleton.FOOT_BODIES and g in step and abs(z - top) < 0.03
-            for s in last
-            for b, g, z in s
-        )
-        details.update({"step_top_m": top, "feet_on_step_top_at_end": on_top})
-        return fall is None and on_top, details
-    if skill == "vault":
-        box = [g for g in _obstacle_geoms(model) if "vault" in g]
-        top = max(model.geom(g).pos[2] + model.geom(g).size[2] for g in box) if box else None
-        on_box = {(b, z) for s in touches for b, g, z in s if g in box}
-        hand_on_top = any(b in skeleton.HAND_BODIES and abs(z - top) < 0.03 for b, z in on_box)
-        others = sorted({b for b, _ in on_box if b not in skeleton.HAND_BODIES})
-        upright = end_height > standing
-        # landed: a foot on the ground beyond the box in the last fifth of the clip
-        far = max(model.geom(g).pos[0] + model.geom(g).size[0] for g in box) if box else 0.0
-        landed = bool(rep.qpos[-1, 0] > far) and any(
-            b in skeleton.FOOT_BODIES and g not in box
-            for s in touches[-max(1, len(touches) // 5) :]
-            for b, g, _ in s
-        )
-        details.update(
-            {
-                "box_top_m": top,
-                "hand_on_box_top": hand_on_top,
-                "other_bodies_on_box": others,
-                "landed_beyond_box": landed,
-                "upright_at_end": upright,
-            }
-        )
-        ok = fall is None and hand_on_top and not others and landed and upright
-        return ok, details
-    if skill == "drop-roll":
-        last = touches[-max(1, int(0.3 / (5 * model.opt.timestep))) :]
-        only_feet = all(b in skeleton.FOOT_BODIES for s in last for b, _, _ in s)
-        upright = end_height > standing
-        details.update({"standing_at_end": upright, "only_feet_touch_in_last_0.3s": only_feet})
-        return upright and only_feet, details
-    raise ValueError(f"unknown skill {skill!r}")
+    task = task_for(skill)
+    box = [g for g in _obstacle_geoms(model) if SKILL_RULES[skill].obstacle in g]
+    clip = TrackedClip(
+        touches=touches,
+        obstacle_geoms=box,
+        top=max(model.geom(g).pos[2] + model.geom(g).size[2] for g in box) if box else None,
+        far=max(model.geom(g).pos[0] + model.geom(g).size[0] for g in box) if box else 0.0,
+        end_x=float(rep.qpos[-1, 0]),
+        end_height=end_height,
+        standing=standing,
+        fell=fall is not None,
+        sample_dt=CONTACT_EVERY * model.opt.timestep,
+    )
+    ok, more = task.track(clip)
+    details.update(more)
+    return ok, details
 
 
 def _obstacle_geoms(model) -> list[str]:
