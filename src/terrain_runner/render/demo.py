@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from terrain_runner.errors import InputError
+from terrain_runner.render.argtypes import even_size, non_negative, positive
 from terrain_runner.render.video import (
     SceneRenderer,
     TrackingCamera,
@@ -290,36 +291,6 @@ def compose_rows(rows: list[list[np.ndarray]], titles: list[str], *, crop: float
 # ---------------------------------------------------------------------------
 
 
-def _even_size(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v < 16 or v % 2:
-        raise argparse.ArgumentTypeError(f"must be an even number >= 16 (h264), got {v}")
-    return v
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be positive, got {v}")
-    return v
-
-
-def _non_negative(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {v}")
-    return v
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--video", metavar="OUT.mp4", help="write the mp4 here")
     p.add_argument(
@@ -333,19 +304,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="SKILL",
         help=f"skill names or folders to show, in order (default: {' '.join(DEMO_SKILLS)})",
     )
-    p.add_argument("--fps", type=_positive, default=30.0, help="video frame rate (default 30)")
-    p.add_argument("--width", type=_even_size, default=640, help="frame width (default 640)")
-    p.add_argument("--height", type=_even_size, default=360, help="frame height (default 360)")
+    p.add_argument("--fps", type=positive, default=30.0, help="video frame rate (default 30)")
+    p.add_argument("--width", type=even_size, default=640, help="frame width (default 640)")
+    p.add_argument("--height", type=even_size, default=360, help="frame height (default 360)")
     p.add_argument(
         "--hold",
-        type=_non_negative,
+        type=non_negative,
         default=0.5,
         metavar="S",
         help="hold each skill's last pose this long (s, default 0.5)",
     )
     p.add_argument(
         "--distance",
-        type=_positive,
+        type=positive,
         default=5.0,
         metavar="M",
         help="camera distance (m, default 5)",

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -43,6 +42,7 @@ import numpy as np
 from terrain_runner.character import skeleton
 from terrain_runner.character.humanoid import HumanoidConfig
 from terrain_runner.errors import InputError, RenderError
+from terrain_runner.render.argtypes import even_size, positive
 from terrain_runner.render.playback import (  # noqa: F401 (re-exported: the command's helpers)
     MIN_LOOP_SECONDS,
     Scene,
@@ -67,26 +67,6 @@ STRIP_TILES = 10
 # ---------------------------------------------------------------------------
 
 
-def _even_size(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if v < 16 or v % 2:
-        raise argparse.ArgumentTypeError(f"must be an even number >= 16 (h264), got {v}")
-    return v
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be positive, got {v}")
-    return v
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "clip",
@@ -109,14 +89,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--json", metavar="OUT.json", help="write a JSON report of the clip (and simulation)"
     )
     p.add_argument("--viewer", action="store_true", help="open the interactive MuJoCo viewer")
-    p.add_argument("--fps", type=_positive, default=30.0, help="video frame rate (default 30)")
+    p.add_argument("--fps", type=positive, default=30.0, help="video frame rate (default 30)")
     p.add_argument(
         "--seconds",
-        type=_positive,
+        type=positive,
         help=f"duration; looping clips repeat (default: once, or >= {MIN_LOOP_SECONDS:g} s of cycles)",
     )
-    p.add_argument("--width", type=_even_size, default=640, help="frame width (default 640)")
-    p.add_argument("--height", type=_even_size, default=360, help="frame height (default 360)")
+    p.add_argument("--width", type=even_size, default=640, help="frame width (default 640)")
+    p.add_argument("--height", type=even_size, default=360, help="frame height (default 360)")
     p.add_argument(
         "--ghost-offset",
         type=float,
