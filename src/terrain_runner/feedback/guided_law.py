@@ -10,8 +10,11 @@ step of sampled foresight"; after Liu, van de Panne and Yin 2016). Each round:
    look-ahead*, and scores it by the scaled deviation ‖δs/σ_s‖ plus
    ``fall_cost`` for a fall;
 2. the label is the soft-min weighted mean of the samples, with temperature
-   ``temperature`` × the spread of the costs of the samples that did not fall;
-   the teacher executes that label, so the states it visits stay near the law's;
+   ``temperature`` × the spread of the costs of the samples that did not fall
+   (``spread``: their standard deviation, or their range, which gives softer
+   labels: a law of 1.4 run cycles alone against 2.4, and foresight around it
+   that holds 1 of 24 starts against 24 of 24; docs/feedback.md); the teacher
+   executes that label, so the states it visits stay near the law's;
 3. one ridge regression per reference fragment k fits δa = M_k δs/σ_s + â_k
    (Eqs. 1-3, full rank) to all labels so far.
 
@@ -62,7 +65,7 @@ class GuidedLawConfig:
     sigma: float = 0.15
     lookahead: int = 3
     temperature: float = 0.2
-    spread: str = "range"
+    spread: str = "std"
     ridge: float = 3.0
     fall_cost: float = 50.0
     eval_starts: int = 24
