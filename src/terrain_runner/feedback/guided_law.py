@@ -122,10 +122,6 @@ def soft_min_labels(
     return out
 
 
-def law_policy(loop: ClosedLoop, Ms, As) -> FeedbackPolicy:
-    return FeedbackPolicy(loop.structure, tuple(Ms), np.array(As))
-
-
 def law_alone(loop: ClosedLoop, policy: FeedbackPolicy, states: np.ndarray, n_fragments: int):
     """The law alone from ``states``: fragments survived per run."""
     ep = loop.simulate(states, n_fragments, M=[m[None] for m in policy.M], a_hat=policy.a_hat[None])
@@ -163,7 +159,7 @@ class GuidedLaw:
         if not self.data_k:
             return FeedbackPolicy.zero(self.loop.structure)
         Ms, As = _fit(self.data_x, self.data_y, self.data_k, self.loop.ref.K, self.cfg.ridge)
-        return law_policy(self.loop, Ms, As)
+        return FeedbackPolicy(self.loop.structure, tuple(Ms), np.array(As))
 
     def step(self, tick=None) -> dict:
         """One round: label the teacher's fragments around the current law, then refit."""
