@@ -42,3 +42,16 @@ feedback:
   method: guided
   guided: {rounds: 6, starts: 24, fragments: 40, samples: 32, sigma: 0.15, lookahead: 3, temperature: 0.2, spread: std, ridge: 3.0, seed: 0}
   foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}
+# Parameterization (terrain-runner parameterize run): the family over turning
+# ϕ per step × speed v (§4.1) on the 0.5 m/s × 2° lattice of the box
+# [−6°, 6°] × [2, 5] m/s; z = (a_r, a_l, α, β), 20 numbers as in the paper.
+# A CMA candidate is scored by Eq. 8 on 4 fresh noisy starts over 3 cycles
+# under the run's foresight; a sample is confirmed on 12 fresh starts over 6 cycles.
+parameterize:
+  trials: 4
+  cycles: 3
+  validation_trials: 12
+  validation_cycles: 6
+  popsize: 8
+  max_generations: 10
+  check_every: 5

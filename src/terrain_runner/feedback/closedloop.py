@@ -220,6 +220,9 @@ class ClosedLoop:
         _, q, _ = split_state(model, ref.states)
         yaw = quat.yaw(q[:, 3:7])
         self.frame_heading = float(np.angle(np.exp(1j * yaw).mean()))
+        #: How fast the desired direction of travel turns (rad per fragment):
+        #: a turning run (§4.1) senses in a frame that turns at this rate.
+        self.heading_rate = 0.0
         s_ref = self.sense(ref.states[idx], st, self.frame_heading)
         self._s_ref = [sensor_vector(s_ref, parts, st) for parts in structure.sensors]
         if ref.cyclic:
@@ -229,6 +232,10 @@ class ClosedLoop:
             w = (idx / idx[-1])[:, None]
             self._s_ref = [v - w * (v[-1] - v[0]) for v in self._s_ref]
         self.steps_simulated = 0
+
+    def frame_at(self, g: float) -> float:
+        """The sensing frame's heading (rad) at fragment ``g`` of a run (a turn, if any)."""
+        return self.frame_heading + self.heading_rate * g
 
     def simulate(
         self,
@@ -254,7 +261,9 @@ class ClosedLoop:
           a_hat: ``(b or 1, n_phases, m)`` affine terms.
           push: optional pushes, one per rollout.
           frame_heading: the desired direction of travel (rad, scalar or
-            ``(b,)``), which the policy senses in; default the reference's.
+            ``(b,)``) at fragment 0, which the policy senses in; default the
+            reference's. It turns by :attr:`heading_rate` every fragment
+            (counted from fragment 0, so ``start_fragment`` carries on a turn).
           start_fragment: the reference fragment the start states are at.
           first_action: ``(b, m)`` actions (right-stance frame, like the
             policy's output) held over the first fragment instead of the
@@ -324,7 +333,8 @@ class ClosedLoop:
             k = gr % ref.K if ref.cyclic else min(gr, ref.K - 1)
             jr = (j0 + j) % n_ref if ref.cyclic else min(j0 + j, n_ref)
             stance = np.full(len(ids), ref.stance[k])
-            sens = self.sense(state[ids], stance, frame[ids])
+            turned = self.heading_rate * (start_fragment + j / per_frag)
+            sens = self.sense(state[ids], stance, frame[ids] + turned)
             if o == 0:
                 _, qpos, _ = split_state(m, state[ids])
                 boundary[ids, g] = qpos[:, 0:3]

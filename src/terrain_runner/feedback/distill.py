@@ -78,11 +78,15 @@ def time_varying(structure: FeedbackStructure, K: int) -> FeedbackStructure:
 
 
 def deviations(loop: ClosedLoop, states: np.ndarray, k: int) -> np.ndarray:
-    """Scaled, mirrored δs/σ_s of ``states`` at reference fragment ``k`` (first phase's set)."""
+    """Scaled, mirrored δs/σ_s of ``states`` at fragment ``k`` of a run (first phase's set).
+
+    ``k`` counts from the run's start (it wraps around a cyclic reference), so
+    a turning frame (:meth:`ClosedLoop.frame_at`) has turned by ``k`` fragments.
+    """
     ref, s = loop.ref, loop.structure
     kk = k % ref.K
     stance = np.full(len(states), ref.stance[kk])
-    sens = loop.sense(states, stance, loop.frame_heading)
+    sens = loop.sense(states, stance, loop.frame_at(k))
     parts = s.sensors[0]
     jr = kk * (ref.F // loop.control_steps)
     x = (sensor_vector(sens, parts, stance) - loop._s_ref[0][jr]) / scale_vector(parts)

@@ -146,7 +146,7 @@ class ForesightController:
         ph = int(loop.phases.phase(np.arange(1), k)[0])
         if s.n_phases > 1 and s.sensors[ph] != s.sensors[0]:
             raise ValueError("foresight needs one sensory set for all phases")
-        x = deviations(loop, states, k)
+        x = deviations(loop, states, g if loop.ref.cyclic else k)  # g: a turning frame's age
         a = x @ self.policy.M[ph].T + self.policy.a_hat[ph]
         return np.clip(a, -s.action_limit, s.action_limit)
 

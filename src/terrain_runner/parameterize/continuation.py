@@ -130,7 +130,7 @@ class Searcher:
 
     def __init__(self, family, theta: float, z0: np.ndarray, rng: np.random.Generator, seed: int):
         cfg = family.cfg
-        self.free = family.free()
+        self.free = family.free(theta)
         lo, hi = (b[self.free] for b in family.bounds())
         self.family, self.theta, self.rng = family, theta, rng
         self.z0 = np.array(z0, float)
@@ -350,4 +350,170 @@ def refine_family(family, checkpoint: Path, *, target: float = 0.95, progress=No
                 f"θ={s.theta:.3f}: fresh starts {old:.0%} -> {new:.0%}"
                 + (f" ({gens} generations)" if gens else " (kept)")
             )
+    return walk
+
+
+# ---- two dimensions: the run over (ϕ, v) (§4.1.2) ------------------------------
+
+
+def plane_rbf(thetas: np.ndarray, Z: np.ndarray, scale) -> callable:
+    """Eq. 7 over θ = (ϕ, v) scaled by ``scale`` (one lattice step is one unit on each axis).
+
+    Constant for one sample, and one-dimensional while every sample lies on
+    one line of constant ϕ or v (a degree-1 polynomial in two dimensions needs
+    three samples off a line).
+    """
+    X = np.asarray(thetas, float).reshape(-1, 2) / np.asarray(scale, float)
+    Z = np.asarray(Z, float)
+    if len(X) == 1:
+        return lambda t: np.repeat(Z[:1], len(np.atleast_2d(t)), 0)
+    for axis in (0, 1):
+        if np.ptp(X[:, axis]) < 1e-9:  # on one line: fit along the other axis
+            other = 1 - axis
+            f = RBFInterpolator(X[:, other : other + 1], Z, kernel="linear", degree=1)
+            sc = np.asarray(scale, float)[other]
+            return lambda t, f=f, o=other, sc=sc: f(np.atleast_2d(t)[:, o : o + 1] / sc)
+    f = RBFInterpolator(X, Z, kernel="linear", degree=1)
+    return lambda t: f(np.atleast_2d(np.asarray(t, float)) / np.asarray(scale, float))
+
+
+def mirrored_centres(family, samples) -> tuple[np.ndarray, np.ndarray]:
+    """The solved left turns and their mirror images (right turns), ϕ = 0 once."""
+    from terrain_runner.parameterize.run_family import mirror_z
+
+    th, Z = [], []
+    for s in samples:
+        th.append(s.theta)
+        Z.append(s.z)
+        if abs(s.theta[0]) > 1e-9:
+            th.append([-s.theta[0], s.theta[1]])
+            Z.append(list(mirror_z(np.array(s.z), family.m)))
+    return np.array(th, float), np.array(Z, float)
+
+
+def continue_plane(
+    family,
+    method: str,
+    checkpoint: Path,
+    *,
+    lattice: list[tuple[float, float]] | None = None,
+    progress=None,
+) -> Walk:
+    """Walk the (ϕ ≥ 0, v) lattice outward from θ_0 (§4.1.2), resuming ``checkpoint``.
+
+    The walk goes along the speed axis at ϕ = 0 first, then row by row to
+    larger turns (the paper's Fig. 3a-b), always to the untried lattice point
+    next to a solved one that is nearest θ_0. There:
+
+    - **predictor-corrector**: the RBF of every solved sample and its mirror
+      image (:func:`plane_rbf`) predicts z; the prediction is simulated on
+      fresh noisy starts, and solves the point if it reaches ``cfg.target``.
+      Otherwise CMA-ES starts from it;
+    - **naive**: CMA-ES from the nearest solved sample's z.
+
+    A searched z is confirmed on another set of fresh starts, and that rate
+    decides (``cfg.accept``): the search's own checks pick the best of
+    several, which overstates it. Right turns are the mirror images (ϕ < 0 is
+    never walked). A point that fails is not walked from.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    cfg = family.cfg
+    theta0 = list(family.theta0)
+    scale = np.array([cfg.grid[1], cfg.grid[0]])  # (ϕ, v)
+    points = [p for p in (lattice or cfg.lattice()) if p[0] >= -1e-9]
+    meta = {
+        "method": method,
+        "config": cfg.to_dict(),
+        "theta0": theta0,
+        "dim": family.dim,
+        "lattice": [list(p) for p in points],
+    }
+    walk = load_walk(checkpoint, meta) or Walk(method)
+
+    def say(msg: str) -> None:
+        if progress:
+            progress(msg)
+
+    def fresh(index: int, kind: int) -> np.ndarray:
+        return family.noisy_starts(cfg.validation_trials, np.random.default_rng([cfg.seed, kind, index]))
+
+    def solve(theta, z0: np.ndarray, try_first: bool) -> Sample:
+        t0 = time.process_time()
+        index = len(walk.samples)
+        steps = 0
+        predicted = None
+        z0 = family.clip(z0, theta)
+        if try_first:
+            predicted, n = family.validate(theta, z0, fresh(index, 1))
+            steps += n
+            if predicted >= cfg.target:
+                return Sample(
+                    list(theta), list(map(float, z0)), True, predicted, predicted, False, 0,
+                    time.process_time() - t0, steps,
+                )  # fmt: skip
+        rng = np.random.default_rng([cfg.seed, 2, index])
+        s = Searcher(family, theta, z0, rng, seed=cfg.seed * 1000 + index + 1)
+        check = fresh(index, 3)
+        best_z, best_v = z0, -1.0 if predicted is None else predicted
+        gens = 0
+        while gens < cfg.max_generations:
+            s.step()
+            gens += 1
+            if gens % cfg.check_every == 0 or gens == cfg.max_generations:
+                z = family.clip(s.mean, theta)
+                v, n = family.validate(theta, z, check)
+                steps += n
+                say(f"  θ=({theta[0]:g}°, {theta[1]:g} m/s) gen {gens}: check {v:.0%}")
+                if v > best_v:
+                    best_z, best_v = z, v
+                if v >= cfg.target:
+                    break
+        steps += s.sim_steps
+        confirmed, n = family.validate(theta, best_z, fresh(index, 4))
+        steps += n
+        return Sample(
+            list(theta), list(map(float, best_z)), confirmed >= cfg.accept, confirmed, predicted,
+            True, gens, time.process_time() - t0, steps, confirmed=confirmed,
+        )  # fmt: skip
+
+    def record(sample: Sample) -> None:
+        sample.order = len(walk.samples)
+        walk.samples.append(sample)
+        _save(checkpoint, walk, meta)
+        how = "predicted" if not sample.optimized else f"searched {sample.generations} generations"
+        verdict = "solved" if sample.solved else "FAILED"
+        th = sample.theta
+        say(
+            f"θ=({th[0]:g}°, {th[1]:g} m/s): {verdict}, {sample.validation:.0%} of fresh starts "
+            f"({how}, {sample.core_seconds:.0f} core-s)"
+        )
+
+    if not walk.samples:
+        record(solve(theta0, family.zero(), try_first=True))
+    unit = 1.0 + 1e-6
+
+    def dist(a, b) -> float:
+        return float(np.linalg.norm((np.asarray(a) - np.asarray(b)) / scale))
+
+    while True:
+        solved = walk.solved
+        if not solved:
+            break
+        tried = {tuple(np.round(s.theta, 6)) for s in walk.samples}
+        frontier = [
+            p for p in points
+            if tuple(np.round(p, 6)) not in tried and any(dist(p, s.theta) <= unit for s in solved)
+        ]  # fmt: skip
+        if not frontier:
+            break
+        theta = min(frontier, key=lambda p: (round(abs(p[0]), 6), dist(p, theta0)))
+        if method == "predictor-corrector":
+            th, Z = mirrored_centres(family, solved)
+            z0 = plane_rbf(th, Z, scale)(np.array(theta))[0]
+            sample = solve(theta, z0, try_first=True)
+        else:
+            near = min(solved, key=lambda s: dist(theta, s.theta))
+            sample = solve(theta, np.array(near.z), try_first=False)
+        record(sample)
     return walk

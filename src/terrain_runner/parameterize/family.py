@@ -257,8 +257,8 @@ class HeightFamily:
         hi = np.r_[np.full(n, A_HAT_BOUND), [BOUNDS[k][1] for k in ("alpha", "beta", "du", "dv")]]
         return lo, hi
 
-    def free(self) -> np.ndarray:
-        """Which entries of z are optimized (α is fixed at 1 when ``cfg.alpha`` is off)."""
+    def free(self, theta=None) -> np.ndarray:
+        """Which entries of z are optimized (α is fixed at 1 when ``cfg.alpha`` is off; any h)."""
         f = np.ones(self.dim, bool)
         f[-4] = self.cfg.alpha
         return f

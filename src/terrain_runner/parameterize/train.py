@@ -11,8 +11,12 @@ The solved samples are the RBF centres of the family (Eq. 7), stored as
 from the nearest solved one) and records only its cost, for the comparison
 the issue asks for; it does not replace the family.
 
-Running (speed × turning) needs the run's feedback controller first, which
-is not there yet (issue 4): this command says so.
+For the run θ = (ϕ, v), turning per step and speed (§4.1): ``terrain-runner
+parameterize run`` walks the (ϕ ≥ 0, v) lattice from the run controller with
+:func:`~terrain_runner.parameterize.continuation.continue_plane`
+(:mod:`terrain_runner.parameterize.run_family`), mirrors the left turns into
+right turns, and writes the centres, the coverage map and the step-length
+model l(v) = a·v + b (§6) that :class:`terrain_runner.plan.StepLengthModel` reads.
 """
 
 from __future__ import annotations
@@ -78,12 +82,13 @@ def load_family(folder: Path, *, nthread: int | None = None):
     recipe_path = folder / "recipe.yaml"
     recipe = load_recipe(recipe_path)
     if is_cyclic(recipe.skill):
-        raise InputError(
-            recipe_path,
-            "the run's speed x turning family (paper §4.1) is not built yet; the run "
-            "controller it will start from is the recipe's law under foresight "
-            "(see docs/parameterize.md)",
-        )
+        from terrain_runner.parameterize.run_family import RunFamily, RunFamilyConfig
+
+        try:
+            cfg = RunFamilyConfig.from_dict(recipe.parameterize)
+        except (TypeError, ValueError) as e:
+            raise InputError(recipe_path, f"parameterize: {e}") from None
+        return RunFamily(folder, cfg, nthread=nthread)
     try:
         cfg = FamilyConfig.for_skill(recipe.skill, recipe.parameterize)
     except (TypeError, ValueError) as e:
@@ -113,6 +118,10 @@ def run(args: argparse.Namespace) -> int:
 
     folder = skill_folder(args.skill)
     family = load_family(folder, nthread=args.threads)
+    if getattr(family, "theta0", None) is not None:
+        from terrain_runner.parameterize.run_train import run_plane
+
+        return run_plane(args, folder, family)
     ckpt = checkpoint_path(folder, args.method)
     if args.fresh and ckpt.exists():
         ckpt.unlink()
