@@ -48,7 +48,7 @@ class _Toy:
     def bounds(self):
         return np.full(2, -10.0), np.full(2, 10.0)
 
-    def free(self):
+    def free(self, theta=None):
         return np.ones(2, bool)
 
     def steps(self):
@@ -196,14 +196,6 @@ def test_family_height_changes_the_world_and_the_task(jump_family):
     z2[-2], z2[-1] = 0.3, 0.5
     u, v = f.uv(z2)
     assert u == pytest.approx(f.start_u0 + 0.3) and v == pytest.approx(f.start_v0 + 0.5)
-
-
-def test_parameterize_run_says_why_not(capsys):
-    from terrain_runner.cli import main
-
-    assert main(["parameterize", "run"]) == 2
-    err = capsys.readouterr().err
-    assert "speed x turning family" in err and "not built yet" in err
 
 
 def test_play_obstacle_height_runs_the_family_beside_the_base(tmp_path):

@@ -26,7 +26,8 @@ STAGES = tuple(STAGE_RUNNERS)
 STAGE_HELP = {
     "track": "replay the SAMCON open-loop controls and measure them against the clip",
     "feedback": "the robustness harness: open loop against closed loop, noisy starts, pushes",
-    "parameterize": "the height family on a 0.05 m grid of obstacle heights, and its coverage plot",
+    "parameterize": "the height family on a 0.05 m grid of obstacle heights, and its coverage "
+    "plot; the run: its family on the 0.5 m/s x 2° grid of speed x turning",
 }
 
 
@@ -61,7 +62,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--trials",
         type=int,
         default=200,
-        help="feedback: trials per condition (200); parameterize: per grid point (100)",
+        help="feedback: trials per condition (200); parameterize: per grid point (100; run: 20)",
     )
     p.add_argument(
         "--push-trials",
@@ -69,7 +70,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="feedback: trials per push force (default: --trials); a run under foresight costs "
         "tens of simulations per step, so its pushes may be measured on fewer trials",
     )
-    p.add_argument("--seed", type=int, default=0, help="feedback: noise seed")
+    p.add_argument("--seed", type=int, default=0, help="feedback and parameterize: noise seed")
+    p.add_argument(
+        "--fine",
+        action="store_true",
+        help="parameterize run: the 0.25 m/s x 1° grid (175 points) instead of 0.5 m/s x 2° (49)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
         "--noise-scale",

@@ -183,6 +183,13 @@ def run_parameterize(args: argparse.Namespace) -> int:
     from terrain_runner.parameterize.train import checkpoint_path
 
     folder = artifact.skill_folder(args.skill)
+    from terrain_runner.skills import is_cyclic
+    from terrain_runner.tracking.recipe import load_recipe
+
+    if is_cyclic(load_recipe(folder / "recipe.yaml").skill):
+        from terrain_runner.parameterize.run_evaluate import run_parameterize_run
+
+        return run_parameterize_run(args, folder)
     trials = 100 if args.trials == 200 else args.trials  # 200 is the feedback harness's default
     if trials < 20:
         raise InputError("--trials", "the parameterize grid needs at least 20 trials a point")

@@ -297,12 +297,13 @@ class RunFamily:
             if len(self._members) > 64:
                 self._members.clear()
             r = time_scaled(self.model, self.ref, int(F_new))
-            cm = r.ctrl.reshape(-1, r.ctrl.shape[-1]).mean(0)
-            r = dataclasses.replace(
-                r,
-                ctrl=key[0] * (r.ctrl - cm) + cm,
-                states=scale_states(self.model, r.states, key[0]),
-            )
+            if key[0] != 1.0:  # ã and s̃ about their means (Eqs. 5-6)
+                cm = r.ctrl.reshape(-1, r.ctrl.shape[-1]).mean(0)
+                r = dataclasses.replace(
+                    r,
+                    ctrl=key[0] * (r.ctrl - cm) + cm,
+                    states=scale_states(self.model, r.states, key[0]),
+                )
             setup = self.setup
             if setup.control_steps is not None:
                 setup = dataclasses.replace(setup, control_steps=int(F_new) // self.per_frag)
@@ -329,7 +330,7 @@ class RunFamily:
         z = np.asarray(z, float)
         mem = self.member(round(float(z[-2]), 4), self.frames(z[-1]))
         out = np.array(starts, float)
-        return out - self.ref.start_state[None] + mem.ref.start_state[None]
+        return out + (mem.ref.start_state - self.ref.start_state)[None]
 
     def noisy_starts(self, n: int, rng: np.random.Generator) -> np.ndarray:
         return perturb_states(

@@ -21,6 +21,7 @@ step") is the caller's loop: call :func:`plan_speeds` again with the new D and v
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -40,6 +41,21 @@ class StepLengthModel:
 
     def __call__(self, v):
         return self.a * np.asarray(v, float) + self.b
+
+    @classmethod
+    def from_skill(cls, folder) -> StepLengthModel:
+        """The model the run family fitted (``terrain-runner parameterize run``), from its skill.json."""
+        from terrain_runner.errors import InputError
+        from terrain_runner.tracking import artifact
+
+        doc = artifact.read_skill_json(folder)
+        entry = (doc["stages"].get("parameterize") or {}).get("step_length")
+        if not entry:
+            raise InputError(
+                Path(folder) / artifact.SKILL_FILE,
+                "no step-length model: run `terrain-runner parameterize run` first",
+            )
+        return cls(float(entry["a"]), float(entry["b"]))
 
     @classmethod
     def fit(cls, speeds, lengths) -> StepLengthModel:

@@ -1,0 +1,276 @@
+"""The run family over (ϕ, v) (§4.1): scaling, mirroring, the turning frame, the 2-D walk."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from terrain_runner.parameterize.continuation import continue_plane, mirrored_centres, plane_rbf
+from terrain_runner.parameterize.run_family import (
+    RunFamily,
+    RunFamilyConfig,
+    mirror_z,
+    scale_states,
+)
+
+RUN = REPO / "skills" / "run"
+
+
+# ---- the RBF in two dimensions ------------------------------------------------------
+
+
+def test_plane_rbf_is_exact_on_linear_data_and_handles_lines():
+    rng = np.random.default_rng(0)
+    th = rng.uniform([-6, 2], [6, 5], (7, 2))
+    A = np.array([[0.5, -1.0], [2.0, 0.3]])
+    Z = th @ A + [1.0, -2.0]
+    f = plane_rbf(th, Z, (2.0, 0.5))
+    # degree-1 polynomial plus φ(r) = r: a linear truth is reproduced, even outside
+    np.testing.assert_allclose(f(np.array([8.0, 6.0]))[0], np.array([8.0, 6.0]) @ A + [1, -2])
+    np.testing.assert_allclose(f(th[3])[0], Z[3], atol=1e-9)
+    # samples on the line ϕ = 0 only: a fit along v, the same whatever ϕ is asked
+    line = np.array([[0.0, 3.0], [0.0, 3.5], [0.0, 4.0]])
+    g = plane_rbf(line, line[:, 1:] * 2, (2.0, 0.5))
+    np.testing.assert_allclose(g(np.array([4.0, 4.5]))[0], [9.0])
+    # one sample: constant
+    np.testing.assert_allclose(plane_rbf(line[:1], [[7.0]], (2.0, 0.5))([5.0, 1.0])[0], [7.0])
+
+
+def test_mirror_swaps_the_stance_offsets():
+    m = 3
+    z = np.r_[np.arange(3), 10 + np.arange(3), 0.9, 1.1]
+    w = mirror_z(z, m)
+    np.testing.assert_array_equal(w[:3], z[3:6])
+    np.testing.assert_array_equal(w[3:6], z[:3])
+    np.testing.assert_array_equal(w[-2:], z[-2:])
+    np.testing.assert_array_equal(mirror_z(w, m), z)
+
+
+class _Plane:
+    """A family held at θ when z is within 0.05 of a linear truth, left turns mirrored."""
+
+    m = 1
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.theta0 = (0.0, 3.8)
+        self.dim = 4
+        self.validations = 0
+
+    def truth(self, theta):
+        p, v = theta
+        # a_r - a_l grows with the turn; α, β follow the speed
+        return np.array([0.02 * p, -0.02 * p, 0.2 * v + 0.24, 1.0 - 0.01 * (v - 3.8)])
+
+    def zero(self):
+        return self.truth(self.theta0)
+
+    def bounds(self):
+        return np.full(4, -10.0), np.full(4, 10.0)
+
+    def free(self, theta=None):
+        f = np.ones(4, bool)
+        if theta is not None and theta[0] == 0:
+            f[1] = False
+        return f
+
+    def steps(self):
+        return np.full(4, 0.05)
+
+    def clip(self, z, theta=None):
+        z = np.clip(np.asarray(z, float), -10, 10)
+        if theta is not None and theta[0] == 0:
+            z = z.copy()
+            z[1] = z[0]
+        return z
+
+    def noisy_starts(self, n, rng):
+        return rng.normal(0, 0.005, (n, 4))
+
+    def simulate(self, theta, Z, starts):
+        err = np.abs(np.atleast_2d(Z)[:, None] + starts[None] - self.truth(theta)).max(-1)
+        return {"ok": err < 0.05, "cost": err, "sim_steps": err.size}
+
+    def validate(self, theta, z, starts):
+        self.validations += 1
+        r = self.simulate(theta, self.clip(z, theta)[None], starts)
+        return float(r["ok"].mean()), r["sim_steps"]
+
+
+def _plane_cfg(**kw):
+    base = dict(speed=(3.0, 4.5), turn=(-4.0, 4.0), grid=(0.5, 2.0), trials=2,
+                validation_trials=4, popsize=6, max_generations=80, check_every=4)  # fmt: skip
+    base.update(kw)
+    return RunFamilyConfig(**base)
+
+
+def test_plane_walk_covers_the_left_half_speed_axis_first_and_resumes(tmp_path):
+    cfg = _plane_cfg()
+    ck = tmp_path / "walk.json"
+    walk = continue_plane(_Plane(cfg), "predictor-corrector", ck)
+    want = {(p, v) for p, v in cfg.lattice() if p >= 0}
+    got = {tuple(s.theta) for s in walk.solved} - {(0.0, 3.8)}
+    assert got == want
+    # the straight line first (the paper's Fig. 3a), then the turning rows
+    order = [tuple(s.theta) for s in walk.samples]
+    n_straight = sum(1 for p, _ in want if p == 0) + 1
+    assert all(p == 0 for p, _ in order[:n_straight])
+    assert all(p > 0 for p, _ in order[n_straight:])
+    # ϕ = 0 controllers are symmetric, and the mirror images are right turns
+    for s in walk.solved:
+        if s.theta[0] == 0:
+            assert s.z[0] == s.z[1]
+    th, Z = mirrored_centres(_Plane(cfg), walk.solved)
+    assert len(th) == 2 * len(walk.solved) - n_straight
+    for t, z in zip(th, Z, strict=True):
+        if t[0] < 0:
+            np.testing.assert_allclose(z[:2], _Plane(cfg).truth(t)[:2], atol=0.06)
+    # resumable: cut it back, walk again, same result
+    d = json.loads(ck.read_text())
+    d["walk"]["samples"] = d["walk"]["samples"][:4]
+    ck.write_text(json.dumps(d))
+    again = continue_plane(_Plane(cfg), "predictor-corrector", ck)
+    assert [s.theta for s in again.samples] == [s.theta for s in walk.samples]
+    np.testing.assert_allclose([s.z for s in again.samples], [s.z for s in walk.samples])
+
+
+def test_predictor_corrector_searches_less_than_naive_in_the_plane(tmp_path):
+    cfg = _plane_cfg()
+    pc = continue_plane(_Plane(cfg), "predictor-corrector", tmp_path / "pc.json")
+    nv = continue_plane(_Plane(cfg), "naive", tmp_path / "nv.json")
+    assert len(pc.solved) == len(nv.solved)
+    assert pc.totals()["optimizations"] < nv.totals()["optimizations"]
+    assert nv.totals()["optimizations"] == len(nv.samples) - 1  # all but θ_0
+    assert pc.totals()["sim_steps"] < nv.totals()["sim_steps"]
+
+
+def test_run_family_config_checks_its_settings():
+    with pytest.raises(ValueError, match="cycles"):
+        RunFamilyConfig(cycles=2)
+    with pytest.raises(ValueError, match="speed"):
+        RunFamilyConfig(speed=(5.0, 2.0))
+    with pytest.raises(ValueError, match="unknown"):
+        RunFamilyConfig.from_dict({"speeds": [2, 5]})
+    with pytest.raises(ValueError, match="weights"):
+        RunFamilyConfig.from_dict({"weights": {"tim": 1}})
+    cfg = RunFamilyConfig.from_dict({"speed": [2, 5], "weights": {"time": 3}})
+    assert cfg.weights.time == 3 and cfg.speed == (2.0, 5.0)
+    assert len(cfg.lattice()) == 49 and len(cfg.lattice(fine=True)) == 13 * 13
+
+
+# ---- the physics ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def run_family():
+    return RunFamily(RUN, RunFamilyConfig(validation_trials=2), nthread=2)
+
+
+def test_scale_states_is_eqs_5_and_6(run_family):
+    from terrain_runner.character import skeleton
+    from terrain_runner.motion import quat
+    from terrain_runner.sim.simulation import split_state
+
+    fam = run_family
+    states = fam.ref.states
+    same = scale_states(fam.model, states, 1.0)
+    np.testing.assert_array_equal(same, states)
+    s2 = scale_states(fam.model, states, 0.5)
+    _, q, v = split_state(fam.model, states)
+    _, q2, v2 = split_state(fam.model, s2)
+    np.testing.assert_allclose(v2, 0.5 * v)  # every velocity (Eq. 6)
+    np.testing.assert_array_equal(q2[:, :2], q[:, :2])  # horizontal root position untouched
+    np.testing.assert_allclose(q2[:, 2] - q2[:, 2].mean(), 0.5 * (q[:, 2] - q[:, 2].mean()))
+    # the root's rotation less its heading scales about upright: the heading of
+    # travel stays, only the pelvis's own small twist about it changes a little
+    dyaw = quat.yaw(q2[:, 3:7]) - quat.yaw(q[:, 3:7])
+    assert abs(dyaw.mean()) < 0.01 and np.abs(dyaw).max() < 0.05
+    knee = skeleton.JOINT_BY_NAME["right_knee"].qpos_adr
+    x, x2 = q[:, knee], q2[:, knee]
+    np.testing.assert_allclose(x2 - x2.mean(), 0.5 * (x - x.mean()), atol=1e-12)
+    # ball joints: the angle from the mean rotation halves
+    hip = skeleton.JOINT_BY_NAME["right_hip"].qpos_adr
+    np.testing.assert_allclose(np.linalg.norm(q2[:, hip : hip + 4], axis=1), 1.0)
+    ang = np.linalg.norm(quat.to_rotvec(q[:, hip : hip + 4]) - quat.to_rotvec(q[:, hip : hip + 4]).mean(0), axis=1)
+    ang2 = np.linalg.norm(quat.to_rotvec(q2[:, hip : hip + 4]) - quat.to_rotvec(q2[:, hip : hip + 4]).mean(0), axis=1)
+    assert ang2.max() < 0.6 * ang.max()
+
+
+def test_f_star_rule_and_the_guess(run_family):
+    fam = run_family
+    assert fam.f_star(fam.c_v) == pytest.approx(fam.c_f)  # at the clip's speed, its rate
+    assert fam.f_star(2 * fam.c_v) == pytest.approx(1.2 * fam.c_f)
+    z = fam.guess((0.0, 3.0))
+    assert z[-2] / z[-1] == pytest.approx(3.0 / fam.c_v)
+    assert fam.c_f / z[-1] == pytest.approx(fam.f_star(3.0))
+    np.testing.assert_array_equal(fam.guess((0.0, 3.0))[: 2 * fam.m], 0)
+
+
+def test_zero_z_at_theta0_is_the_run_controller(run_family):
+    """z = 0 (α = β = 1) at θ_0 runs exactly as the run controller of the feedback stage."""
+    from terrain_runner.feedback.foresight import ForesightController
+    from terrain_runner.feedback.setup import make_loop
+
+    fam = run_family
+    starts = fam.noisy_starts(2, np.random.default_rng(3))
+    st, _ = fam.run(fam.theta0, fam.zero(), starts, 1)
+    loop = make_loop(fam.skill, fam.model, fam.ref, fam.setup, nthread=2)
+    base = ForesightController(loop, fam.policy, fam.foresight).run(starts, fam.K)
+    np.testing.assert_array_equal(st.boundary_states, base.boundary_states)
+
+
+def test_turning_frame_turns_the_run(run_family):
+    """A frame turning 6° a step (left): the run turns left; symmetric z turns it less."""
+    fam = run_family
+    starts = fam.noisy_starts(2, np.random.default_rng(4))
+    _, left = fam.run((6.0, fam.c_v), fam.zero(), starts, 3)
+    _, straight = fam.run((0.0, fam.c_v), fam.zero(), starts, 3)
+    assert np.nanmean(left["turn"]) > np.nanmean(straight["turn"]) + 1.0
+    # the loop's frame: heading_rate per fragment, frame_at counts fragments
+    ctl = fam.controller((6.0, fam.c_v), fam.zero())
+    assert ctl.loop.frame_at(fam.K / 2) - ctl.loop.frame_at(0) == pytest.approx(np.deg2rad(6.0))
+
+
+def test_parameterize_and_evaluate_run_on_a_tiny_box(tmp_path, capsys):
+    """The CLI learns a 2-speed box (ϕ 0° and 2°), writes its family, coverage map and step model, and
+    evaluate measures it, both without touching anything else."""
+    from terrain_runner.cli import main
+    from terrain_runner.plan import StepLengthModel
+    from terrain_runner.tracking import artifact
+
+    folder = tmp_path / "run"
+    shutil.copytree(RUN, folder, ignore=shutil.ignore_patterns("parameterize_*", "family.npz"))
+    recipe = (folder / "recipe.yaml").read_text().split("parameterize:\n")[0]
+    recipe += (
+        "parameterize:\n  trials: 1\n  cycles: 3\n  validation_trials: 2\n"
+        "  validation_cycles: 3\n  popsize: 2\n  max_generations: 1\n  check_every: 1\n"
+        "  speed: [3.5, 4.0]\n  turn: [-2.0, 2.0]\n"
+    )
+    (folder / "recipe.yaml").write_text(recipe)
+    assert main(["parameterize", str(folder), "--quiet"]) in (0, 1)
+    out = capsys.readouterr().out
+    assert "step length l(v)" in out
+    with np.load(folder / "family.npz", allow_pickle=False) as z:
+        th = z["theta"]
+    assert th.shape[1] == 2 and (th[:, 0] < 0).any()  # mirrored right turns
+    assert (folder / "coverage.png").is_file()
+    entry = artifact.read_skill_json(folder)["stages"]["parameterize"]
+    assert entry["compute"]["core_seconds"] > 0
+    model = StepLengthModel.from_skill(folder)
+    assert model.a == pytest.approx(entry["step_length"]["a"])
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    js = tmp_path / "grid.json"
+    assert main(["evaluate", str(folder), "--stage", "parameterize", "--trials", "2", "--json",
+                 str(js), "--quiet"]) == 0  # fmt: skip
+    m = json.loads(js.read_text())
+    assert m["points"] == 6 and len(m["grid"]) == 6  # 2 speeds x 3 turns
+    for key in ("grid_success_rate", "speed_error_mps", "turn_error_deg", "range",
+                "law_alone_grid_success_rate", "core_seconds_eval"):  # fmt: skip
+        assert key in m
+    assert (tmp_path / "grid.png").is_file()
+    after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    assert after == before
