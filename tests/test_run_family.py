@@ -53,6 +53,8 @@ def test_mirror_swaps_the_stance_offsets():
 class _Plane:
     """A family held at θ when z is within 0.05 of a linear truth, left turns mirrored."""
 
+    been_near = False
+
     m = 1
 
     def __init__(self, cfg):
@@ -108,27 +110,28 @@ def _plane_cfg(**kw):
     return RunFamilyConfig(**base)
 
 
-def test_plane_walk_covers_the_left_half_speed_axis_first_and_resumes(tmp_path):
+def test_plane_walk_covers_the_left_half_outward_and_resumes(tmp_path):
     cfg = _plane_cfg()
     ck = tmp_path / "walk.json"
-    walk = continue_plane(_Plane(cfg), "predictor-corrector", ck)
+    fam = _Plane(cfg)
+    walk = continue_plane(fam, "predictor-corrector", ck)
     want = {(p, v) for p, v in cfg.lattice() if p >= 0}
     got = {tuple(s.theta) for s in walk.solved} - {(0.0, 3.8)}
     assert got == want
-    # the straight line first (the paper's Fig. 3a), then the turning rows
-    order = [tuple(s.theta) for s in walk.samples]
-    n_straight = sum(1 for p, _ in want if p == 0) + 1
-    assert all(p == 0 for p, _ in order[:n_straight])
-    assert all(p > 0 for p, _ in order[n_straight:])
+    # outward from θ_0 (the paper's Fig. 3d): nearest first, in lattice units
+    scale = np.array([cfg.grid[1], cfg.grid[0]])
+    d = [np.linalg.norm((np.array(s.theta) - fam.theta0) / scale) for s in walk.samples]
+    assert np.all(np.diff(d) >= -1e-9)
     # ϕ = 0 controllers are symmetric, and the mirror images are right turns
+    n_straight = 0
     for s in walk.solved:
         if s.theta[0] == 0:
+            n_straight += 1
             assert s.z[0] == s.z[1]
-    th, Z = mirrored_centres(_Plane(cfg), walk.solved)
+    th, Z = mirrored_centres(fam, walk.solved)
     assert len(th) == 2 * len(walk.solved) - n_straight
     for t, z in zip(th, Z, strict=True):
-        if t[0] < 0:
-            np.testing.assert_allclose(z[:2], _Plane(cfg).truth(t)[:2], atol=0.06)
+        np.testing.assert_allclose(z[:2], fam.truth(t)[:2], atol=0.06)
     # resumable: cut it back, walk again, same result
     d = json.loads(ck.read_text())
     d["walk"]["samples"] = d["walk"]["samples"][:4]
@@ -136,6 +139,30 @@ def test_plane_walk_covers_the_left_half_speed_axis_first_and_resumes(tmp_path):
     again = continue_plane(_Plane(cfg), "predictor-corrector", ck)
     assert [s.theta for s in again.samples] == [s.theta for s in walk.samples]
     np.testing.assert_allclose([s.z for s in again.samples], [s.z for s in walk.samples])
+
+
+class _Hole(_Plane):
+    """As :class:`_Plane`, but (0°, 3.0 m/s) holds only once the walk has stood at 3.25."""
+
+    def validate(self, theta, z, starts):
+        if tuple(theta) == (0.0, 3.25):
+            self.been_near = True
+        if tuple(theta) == (0.0, 3.0) and not getattr(self, "been_near", False):
+            return 0.0, 1
+        return super().validate(theta, z, starts)
+
+
+def test_a_failed_point_halves_the_step_then_is_tried_again(tmp_path):
+    cfg = _plane_cfg()
+    line = [p for p in cfg.lattice() if p[0] == 0]
+    walk = continue_plane(_Hole(cfg), "predictor-corrector", tmp_path / "w.json", lattice=line)
+    thetas = [tuple(s.theta) for s in walk.samples]
+    i = thetas.index((0.0, 3.0))
+    assert not walk.samples[i].solved
+    # the midpoint towards its nearest solved sample (3.5) comes next, then 3.0 once more
+    assert thetas[i + 1] == (0.0, 3.25) and thetas[i + 2] == (0.0, 3.0)
+    assert walk.samples[i + 2].solved
+    assert thetas.count((0.0, 3.0)) == 2
 
 
 def test_predictor_corrector_searches_less_than_naive_in_the_plane(tmp_path):
@@ -272,5 +299,27 @@ def test_parameterize_and_evaluate_run_on_a_tiny_box(tmp_path, capsys):
                 "law_alone_grid_success_rate", "core_seconds_eval"):  # fmt: skip
         assert key in m
     assert (tmp_path / "grid.png").is_file()
+    # play runs a family member at a speed and turn, and refuses one outside the box
+    from terrain_runner.errors import RenderError
+    from terrain_runner.render.video import select_gl_backend
+
+    try:
+        select_gl_backend()
+        gl = True
+    except RenderError:
+        gl = False
+    video, rep = tmp_path / "turn.mp4", tmp_path / "turn.json"
+    args = ["play", str(folder), "--feedback", "--speed", "3.6", "--turn", "-1", "--cycles", "3",
+            "--json", str(rep), "--quiet"]  # fmt: skip
+    if gl:
+        args += ["--video", str(video), "--width", "96", "--height", "64", "--fps", "10"]
+    assert main(args) == 0
+    r = json.loads(rep.read_text())
+    assert r["speed_mps"] == 3.6 and r["turn_deg_per_step"] == -1.0
+    assert np.isfinite(r["measured_speed_mps"]) or r["fell_at_s"] is not None
+    if gl:
+        assert video.stat().st_size > 0 and (tmp_path / "turn.png").is_file()
+    assert main(["play", str(folder), "--feedback", "--speed", "6", "--quiet"]) == 2
+    assert "--speed" in capsys.readouterr().err
     after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     assert after == before

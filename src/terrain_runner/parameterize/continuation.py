@@ -401,9 +401,9 @@ def continue_plane(
 ) -> Walk:
     """Walk the (ϕ ≥ 0, v) lattice outward from θ_0 (§4.1.2), resuming ``checkpoint``.
 
-    The walk goes along the speed axis at ϕ = 0 first, then row by row to
-    larger turns (the paper's Fig. 3a-b), always to the untried lattice point
-    next to a solved one that is nearest θ_0. There:
+    The walk goes to the untried lattice point next to a solved one (at most
+    one lattice step away) that is nearest θ_0, in lattice units (the paper's
+    Fig. 3d: outward in the plane). There:
 
     - **predictor-corrector**: the RBF of every solved sample and its mirror
       image (:func:`plane_rbf`) predicts z; the prediction is simulated on
@@ -414,7 +414,9 @@ def continue_plane(
     A searched z is confirmed on another set of fresh starts, and that rate
     decides (``cfg.accept``): the search's own checks pick the best of
     several, which overstates it. Right turns are the mirror images (ϕ < 0 is
-    never walked). A point that fails is not walked from.
+    never walked). A point that fails is not walked from; the step to it is
+    halved once (the midpoint towards its nearest solved sample), and if the
+    midpoint is solved the point is tried once more, predicted from there.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -496,18 +498,39 @@ def continue_plane(
     def dist(a, b) -> float:
         return float(np.linalg.norm((np.asarray(a) - np.asarray(b)) / scale))
 
+    def key(p) -> tuple:
+        return tuple(np.round(np.asarray(p, float), 6))
+
     while True:
         solved = walk.solved
         if not solved:
             break
-        tried = {tuple(np.round(s.theta, 6)) for s in walk.samples}
-        frontier = [
-            p for p in points
-            if tuple(np.round(p, 6)) not in tried and any(dist(p, s.theta) <= unit for s in solved)
-        ]  # fmt: skip
+        tries: dict = {}
+        for smp in walk.samples:
+            tries.setdefault(key(smp.theta), []).append(smp.solved)
+        cands = []
+        for p in points:
+            k = key(p)
+            if k not in tries:
+                cands.append(p)
+                continue
+            if tries[k] != [False]:
+                continue
+            # a lattice point that failed once: halve the step to it (§4.1.2's
+            # continuation in smaller increments), then try it once more from there
+            if any(dist(p, s.theta) <= 0.5 + 1e-6 for s in solved):
+                cands.append(tuple(p))  # a solved sample half a step away: once more
+                continue
+            near = min(solved, key=lambda s: dist(p, s.theta))
+            mid = tuple(float(x) for x in np.round((np.asarray(p) + near.theta) / 2, 6))
+            if key(mid) not in tries:
+                cands.append(mid)
+        frontier = [p for p in cands if any(dist(p, s.theta) <= unit for s in solved)]
         if not frontier:
             break
-        theta = min(frontier, key=lambda p: (round(abs(p[0]), 6), dist(p, theta0)))
+        # nearest θ_0 first (in lattice units), the straighter and slower on ties
+        theta = min(frontier, key=lambda p: (round(dist(p, theta0), 6), abs(p[0]), p[1]))
+        theta = (float(theta[0]), float(theta[1]))
         if method == "predictor-corrector":
             th, Z = mirrored_centres(family, solved)
             z0 = plane_rbf(th, Z, scale)(np.array(theta))[0]

@@ -28,29 +28,34 @@ FAMILY_FILE = "family.npz"
 COVERAGE_PLOT = "coverage.png"
 
 
-def checkpoint_path(folder: Path, method: str) -> Path:
-    return folder / f"parameterize_{method.replace('-', '_')}.json"
+def checkpoint_path(folder: Path, method: str, axis: str | None = None) -> Path:
+    tail = f"_{axis}_axis" if axis else ""
+    return folder / f"parameterize_{method.replace('-', '_')}{tail}.json"
 
 
 def run_plane(args, folder: Path, family) -> int:
     from terrain_runner.parameterize.continuation import continue_plane, mirrored_centres
 
-    ckpt = checkpoint_path(folder, args.method)
+    axis = getattr(args, "axis", None)
+    ckpt = checkpoint_path(folder, args.method, axis)
     if args.fresh and ckpt.exists():
         ckpt.unlink()
     if ckpt.exists() and not args.quiet:
         print(f"resuming from {ckpt}")
     t_wall = time.perf_counter()
     say = None if args.quiet else (lambda m: print(m, flush=True))
-    walk = continue_plane(family, args.method, ckpt, progress=say)
+    lattice = None
+    if axis == "speed":
+        lattice = [p for p in family.cfg.lattice() if abs(p[0]) < 1e-9]
+    walk = continue_plane(family, args.method, ckpt, lattice=lattice, progress=say)
     totals = walk.totals()
     doc = artifact.read_skill_json(folder)
     entry = dict(doc["stages"].get("parameterize") or {})
     walks = dict(entry.get("continuation") or {})
-    walks[args.method] = {**totals, "checkpoint": ckpt.name}
+    walks[args.method + (f" ({axis} axis)" if axis else "")] = {**totals, "checkpoint": ckpt.name}
     entry["continuation"] = walks
     solved = walk.solved
-    if args.method == "predictor-corrector" and solved:
+    if args.method == "predictor-corrector" and solved and not axis:
         th, Z = mirrored_centres(family, solved)
         rate = {tuple(np.round(s.theta, 6)): s.validation for s in solved}
         val = np.array([rate[(round(abs(t[0]), 6), round(t[1], 6))] for t in th])

@@ -67,6 +67,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="end the walk where its checkpoint stands and write the family (--extend goes on)",
     )
+    p.add_argument(
+        "--axis",
+        choices=("speed",),
+        help="run: walk only the speed axis at ϕ = 0 (for the predictor-corrector against naive "
+        "comparison; records its cost, writes no family)",
+    )
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 

@@ -151,6 +151,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="with --feedback on a clearing skill: simulate its parameterized family at "
         "obstacle height H m (family.npz), beside the unparameterized controller at H (the ghost)",
     )
+    p.add_argument(
+        "--speed",
+        type=float,
+        metavar="V",
+        help="with --feedback on the run: run its family (family.npz) at V m/s "
+        "(default: the clip's speed when --turn is given)",
+    )
+    p.add_argument(
+        "--turn",
+        type=float,
+        metavar="DEG",
+        help="with --feedback on the run: turn DEG degrees every running step (left > 0)",
+    )
     p.add_argument("--take", help="which clip of a multi-clip file (LAAS .npz), e.g. sv01")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -191,6 +204,10 @@ FEEDBACK_GHOST_OFFSET = 1.2
 def run(args: argparse.Namespace) -> int:
     if args.ghost_offset is None:
         args.ghost_offset = FEEDBACK_GHOST_OFFSET if args.feedback else 0.0
+    if getattr(args, "speed", None) is not None or getattr(args, "turn", None) is not None:
+        if not (is_skill_folder(args.clip) and args.feedback):
+            raise InputError("--speed/--turn", "need --feedback and the run's skill folder")
+        return run_speed_turn(args)
     if is_skill_folder(args.clip) and args.feedback and args.obstacle_height is not None:
         return run_family(args)
     if args.obstacle_height is not None:
@@ -512,6 +529,73 @@ def run_family(args: argparse.Namespace) -> int:
             "noise_seed": args.noise_seed,
             "ghost_offset_m": args.ghost_offset,
             "video": args.video,
+        }
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2)
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0
+
+
+def run_speed_turn(args: argparse.Namespace) -> int:
+    """The run family's controller at ``--speed`` and ``--turn`` (§4.1), under its foresight."""
+    from terrain_runner.parameterize.continuation import plane_rbf
+    from terrain_runner.parameterize.train import family_model, load_family
+
+    folder = Path(args.clip)
+    family = load_family(folder, nthread=1)
+    if getattr(family, "theta0", None) is None:
+        raise InputError("--speed/--turn", f"{folder} is a clearing skill: use --obstacle-height")
+    cfg_f = family.cfg
+    v = family.c_v if args.speed is None else float(args.speed)
+    phi = 0.0 if args.turn is None else float(args.turn)
+    if not cfg_f.speed[0] <= v <= cfg_f.speed[1]:
+        raise InputError("--speed", f"must be within {cfg_f.speed[0]:g}-{cfg_f.speed[1]:g} m/s")
+    if not cfg_f.turn[0] <= phi <= cfg_f.turn[1]:
+        raise InputError("--turn", f"must be within {cfg_f.turn[0]:g}-{cfg_f.turn[1]:g} degrees")
+    if args.cycles < 1:
+        raise InputError("--cycles", "must be at least 1")
+    strip_path = _check_outputs(args)
+    thetas, Z, _ = family_model(folder, family.dim)
+    theta = (phi, v)
+    z = family.clip(plane_rbf(thetas, Z, (cfg_f.grid[1], cfg_f.grid[0]))(np.array(theta))[0], theta)
+    start = family.ref.start_state[None]
+    if args.noise_seed is not None:
+        start = family.noisy_starts(1, np.random.default_rng(args.noise_seed))
+    st, m = family.run(theta, z, start, args.cycles, record_qpos=True)
+    q0 = family.start_states(z, start)[:, 1 : 1 + family.model.nq]
+    q = _held(np.concatenate([q0, st.qpos[0]], axis=0))
+    dt = family.ref.dt
+    fell = None if st.fall_step[0] < 0 else st.fall_step[0] * dt
+    duration = (len(q) - 1) * dt if args.seconds is None else min(args.seconds, (len(q) - 1) * dt)
+    times = frame_times(duration, args.fps)
+    idx = np.clip(np.round(times / dt).astype(int), 0, len(q) - 1)
+    sp, tu = float(m["speed"][0]), float(m["turn"][0])
+    print(
+        f"run at v = {v:g} m/s, ϕ = {phi:g}° per step: "
+        + ("did not fall" if fell is None else f"fell at {fell:.2f} s")
+        + f"; ran {sp:.2f} m/s, turned {tu:.2f}° per step after the first cycle "
+        f"(alpha {z[-2]:.3f}, beta {z[-1]:.3f}, {m['step_frequency']:.2f} steps/s)",
+        file=sys.stderr,
+    )
+    if args.video:
+        from terrain_runner.feedback.setup import load_setup
+
+        track = load_setup(folder)[1]
+        scene = build_scene_spec(track["config"]["course"], cfg=HumanoidConfig())
+        _write_video(args, scene.spec, HumanoidConfig(), q[idx], None, times, strip_path)
+    if args.json:
+        report = {
+            "skill": family.skill,
+            "speed_mps": v,
+            "turn_deg_per_step": phi,
+            "fell_at_s": fell,
+            "measured_speed_mps": sp,
+            "measured_turn_deg_per_step": tu,
+            "z": {k: float(x) for k, x in zip(family.names, z, strict=True)},
+            "noise_seed": args.noise_seed,
+            "cycles": args.cycles,
+            "video": args.video,
+            "strip": strip_path if args.video else None,
         }
         with open(args.json, "w") as f:
             json.dump(report, f, indent=2)
