@@ -136,6 +136,8 @@ def test_plane_walk_covers_the_left_half_outward_and_resumes(tmp_path):
     d = json.loads(ck.read_text())
     d["walk"]["samples"] = d["walk"]["samples"][:4]
     ck.write_text(json.dumps(d))
+    ended = continue_plane(_Plane(cfg), "predictor-corrector", ck, finish=True)
+    assert len(ended.samples) == 4  # --finish: the walk ends where it stands
     again = continue_plane(_Plane(cfg), "predictor-corrector", ck)
     assert [s.theta for s in again.samples] == [s.theta for s in walk.samples]
     np.testing.assert_allclose([s.z for s in again.samples], [s.z for s in walk.samples])
@@ -222,8 +224,12 @@ def test_scale_states_is_eqs_5_and_6(run_family):
     # ball joints: the angle from the mean rotation halves
     hip = skeleton.JOINT_BY_NAME["right_hip"].qpos_adr
     np.testing.assert_allclose(np.linalg.norm(q2[:, hip : hip + 4], axis=1), 1.0)
-    ang = np.linalg.norm(quat.to_rotvec(q[:, hip : hip + 4]) - quat.to_rotvec(q[:, hip : hip + 4]).mean(0), axis=1)
-    ang2 = np.linalg.norm(quat.to_rotvec(q2[:, hip : hip + 4]) - quat.to_rotvec(q2[:, hip : hip + 4]).mean(0), axis=1)
+    ang = np.linalg.norm(
+        quat.to_rotvec(q[:, hip : hip + 4]) - quat.to_rotvec(q[:, hip : hip + 4]).mean(0), axis=1
+    )
+    ang2 = np.linalg.norm(
+        quat.to_rotvec(q2[:, hip : hip + 4]) - quat.to_rotvec(q2[:, hip : hip + 4]).mean(0), axis=1
+    )
     assert ang2.max() < 0.6 * ang.max()
 
 

@@ -115,6 +115,38 @@ def _save(path: Path, walk: Walk, meta: dict) -> None:
     os.replace(tmp, path)
 
 
+def checkpoint_path(folder: Path, method: str, axis: str | None = None) -> Path:
+    """A walk's checkpoint in the skill folder (``axis``: a walk along one axis only)."""
+    tail = f"_{axis}_axis" if axis else ""
+    return Path(folder) / f"parameterize_{method.replace('-', '_')}{tail}.json"
+
+
+def prepare_checkpoint(path: Path, *, fresh: bool, quiet: bool) -> Path:
+    """A walk's checkpoint: removed with ``fresh``, announced when it will be resumed."""
+    if fresh and path.exists():
+        path.unlink()
+    if path.exists() and not quiet:
+        print(f"resuming from {path}")
+    return path
+
+
+def _recorder(walk: Walk, checkpoint: Path, meta: dict, say, label):
+    """``record(sample)``: append it to the walk, checkpoint, and say what it was."""
+
+    def record(sample: Sample) -> None:
+        sample.order = len(walk.samples)
+        walk.samples.append(sample)
+        _save(checkpoint, walk, meta)
+        how = "predicted" if not sample.optimized else f"searched {sample.generations} generations"
+        verdict = "solved" if sample.solved else "FAILED"
+        say(
+            f"{label(sample.theta)}: {verdict}, validation {sample.validation:.0%} ({how}, "
+            f"{sample.core_seconds:.0f} core-s)"
+        )
+
+    return record
+
+
 def load_walk(path: Path, meta: dict) -> Walk | None:
     """The checkpointed walk if it was made with the same settings, else None."""
     if not path.is_file():
@@ -239,16 +271,7 @@ def continue_family(
             time.process_time() - t0, steps,
         )  # fmt: skip
 
-    def record(sample: Sample) -> None:
-        sample.order = len(walk.samples)
-        walk.samples.append(sample)
-        _save(checkpoint, walk, meta)
-        how = "predicted" if not sample.optimized else f"searched {sample.generations} generations"
-        verdict = "solved" if sample.solved else "FAILED"
-        say(
-            f"θ={sample.theta:.3f}: {verdict}, validation {sample.validation:.0%} ({how}, "
-            f"{sample.core_seconds:.0f} core-s)"
-        )
+    record = _recorder(walk, checkpoint, meta, say, lambda th: f"θ={th:.3f}")
 
     theta0 = family.h0
     if not walk.samples:
@@ -398,6 +421,7 @@ def continue_plane(
     *,
     lattice: list[tuple[float, float]] | None = None,
     progress=None,
+    finish: bool = False,
 ) -> Walk:
     """Walk the (ϕ ≥ 0, v) lattice outward from θ_0 (§4.1.2), resuming ``checkpoint``.
 
@@ -432,13 +456,17 @@ def continue_plane(
         "lattice": [list(p) for p in points],
     }
     walk = load_walk(checkpoint, meta) or Walk(method)
+    if finish and walk.samples:  # end the walk where it stands
+        return walk
 
     def say(msg: str) -> None:
         if progress:
             progress(msg)
 
     def fresh(index: int, kind: int) -> np.ndarray:
-        return family.noisy_starts(cfg.validation_trials, np.random.default_rng([cfg.seed, kind, index]))
+        return family.noisy_starts(
+            cfg.validation_trials, np.random.default_rng([cfg.seed, kind, index])
+        )
 
     def solve(theta, z0: np.ndarray, try_first: bool) -> Sample:
         t0 = time.process_time()
@@ -479,17 +507,7 @@ def continue_plane(
             True, gens, time.process_time() - t0, steps, confirmed=confirmed,
         )  # fmt: skip
 
-    def record(sample: Sample) -> None:
-        sample.order = len(walk.samples)
-        walk.samples.append(sample)
-        _save(checkpoint, walk, meta)
-        how = "predicted" if not sample.optimized else f"searched {sample.generations} generations"
-        verdict = "solved" if sample.solved else "FAILED"
-        th = sample.theta
-        say(
-            f"θ=({th[0]:g}°, {th[1]:g} m/s): {verdict}, {sample.validation:.0%} of fresh starts "
-            f"({how}, {sample.core_seconds:.0f} core-s)"
-        )
+    record = _recorder(walk, checkpoint, meta, say, lambda th: f"θ=({th[0]:g}°, {th[1]:g} m/s)")
 
     if not walk.samples:
         record(solve(theta0, family.zero(), try_first=True))

@@ -98,8 +98,10 @@ def run_grid_metrics(
         "stage": "parameterize",
         "parameter": "turning per step phi (deg) x speed v (m/s)",
         "box": {"turn_deg": list(cfg.turn), "speed_mps": list(cfg.speed)},
-        "grid_spacing": {"turn_deg": cfg.grid[1] / (2 if fine else 1),
-                         "speed_mps": cfg.grid[0] / (2 if fine else 1)},  # fmt: skip
+        "grid_spacing": {
+            "turn_deg": cfg.grid[1] / (2 if fine else 1),
+            "speed_mps": cfg.grid[0] / (2 if fine else 1),
+        },  # fmt: skip
         "points": len(pts),
         "trials": trials,
         "cycles": cycles,

@@ -28,26 +28,26 @@ FAMILY_FILE = "family.npz"
 COVERAGE_PLOT = "coverage.png"
 
 
-def checkpoint_path(folder: Path, method: str, axis: str | None = None) -> Path:
-    tail = f"_{axis}_axis" if axis else ""
-    return folder / f"parameterize_{method.replace('-', '_')}{tail}.json"
-
-
 def run_plane(args, folder: Path, family) -> int:
-    from terrain_runner.parameterize.continuation import continue_plane, mirrored_centres
+    from terrain_runner.parameterize.continuation import (
+        checkpoint_path,
+        continue_plane,
+        mirrored_centres,
+        prepare_checkpoint,
+    )
 
     axis = getattr(args, "axis", None)
-    ckpt = checkpoint_path(folder, args.method, axis)
-    if args.fresh and ckpt.exists():
-        ckpt.unlink()
-    if ckpt.exists() and not args.quiet:
-        print(f"resuming from {ckpt}")
+    ckpt = prepare_checkpoint(
+        checkpoint_path(folder, args.method, axis), fresh=args.fresh, quiet=args.quiet
+    )
     t_wall = time.perf_counter()
     say = None if args.quiet else (lambda m: print(m, flush=True))
     lattice = None
     if axis == "speed":
         lattice = [p for p in family.cfg.lattice() if abs(p[0]) < 1e-9]
-    walk = continue_plane(family, args.method, ckpt, lattice=lattice, progress=say)
+    walk = continue_plane(
+        family, args.method, ckpt, lattice=lattice, progress=say, finish=args.finish
+    )
     totals = walk.totals()
     doc = artifact.read_skill_json(folder)
     entry = dict(doc["stages"].get("parameterize") or {})
@@ -78,9 +78,15 @@ def run_plane(args, folder: Path, family) -> int:
                     "c_f_steps_per_s": family.c_f,
                 },
                 "centres": [
-                    {"phi_deg": s.theta[0], "v_mps": s.theta[1], "validation": s.validation,
-                     "predicted": s.predicted, "optimized": s.optimized,
-                     "alpha": s.z[-2], "beta": s.z[-1]}
+                    {
+                        "phi_deg": s.theta[0],
+                        "v_mps": s.theta[1],
+                        "validation": s.validation,
+                        "predicted": s.predicted,
+                        "optimized": s.optimized,
+                        "alpha": s.z[-2],
+                        "beta": s.z[-1],
+                    }
                     for s in solved
                 ],  # fmt: skip
                 "compute": {
@@ -112,8 +118,6 @@ def step_length_model(family, solved) -> dict:
     validation cycles; a step's length is the distance the root travels in
     half a cycle after the first cycle, and its speed that over the step time.
     """
-    from terrain_runner.plan.speed import StepLengthModel
-
     t0 = time.process_time()
     v_all, l_all = [], []
     cfg = family.cfg
@@ -127,11 +131,11 @@ def step_length_model(family, solved) -> dict:
         v_all.extend(m["speed"][ok])
         l_all.extend(m["speed"][ok] * T_c / 2)
     v, lengths = np.array(v_all), np.array(l_all)
-    model = StepLengthModel.fit(v, lengths)
-    resid = lengths - model(v)
+    a, b = np.polyfit(v, lengths, 1)  # least squares; terrain_runner.plan reads (a, b)
+    resid = lengths - (a * v + b)
     r2 = 1.0 - float((resid**2).sum() / max(((lengths - lengths.mean()) ** 2).sum(), 1e-12))
     return {
-        "a": model.a, "b": model.b, "r2": r2, "n": int(len(v)),
+        "a": float(a), "b": float(b), "r2": r2, "n": int(len(v)),
         "speed_range_mps": [float(v.min()), float(v.max())],
         "core_seconds": time.process_time() - t0,
     }  # fmt: skip
@@ -165,8 +169,12 @@ def plot_coverage(path: Path, family, walk) -> None:
             if not s.solved:
                 mark(sign * p, v, "rs", "failed")
             elif not s.optimized:
-                mark(sign * p, v, "b^" if not mirrored else "c^",
-                     "predicted by the RBF (mirror)" if mirrored else "predicted by the RBF")
+                mark(
+                    sign * p,
+                    v,
+                    "b^" if not mirrored else "c^",
+                    "predicted by the RBF (mirror)" if mirrored else "predicted by the RBF",
+                )
             else:
                 mark(sign * p, v, "go" if not mirrored else "yo",
                      "searched (mirror)" if mirrored else "searched (CMA-ES)")  # fmt: skip

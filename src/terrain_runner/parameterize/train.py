@@ -33,14 +33,11 @@ import numpy as np
 
 from terrain_runner import __version__
 from terrain_runner.errors import InputError
+from terrain_runner.parameterize.continuation import checkpoint_path
 from terrain_runner.tracking import artifact
 
 FAMILY_FILE = "family.npz"
 PARAMS_PLOT = "family_params.png"
-
-
-def checkpoint_path(folder: Path, method: str) -> Path:
-    return folder / f"parameterize_{method.replace('-', '_')}.json"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -128,11 +125,11 @@ def run(args: argparse.Namespace) -> int:
         from terrain_runner.parameterize.run_train import run_plane
 
         return run_plane(args, folder, family)
-    ckpt = checkpoint_path(folder, args.method)
-    if args.fresh and ckpt.exists():
-        ckpt.unlink()
-    if ckpt.exists() and not args.quiet:
-        print(f"resuming from {ckpt}")
+    from terrain_runner.parameterize.continuation import prepare_checkpoint
+
+    ckpt = prepare_checkpoint(
+        checkpoint_path(folder, args.method), fresh=args.fresh, quiet=args.quiet
+    )
     t_wall = time.perf_counter()
     say = None if args.quiet else (lambda m: print(m, flush=True))
     if args.refine:

@@ -287,9 +287,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         report["video"] = args.video
         report["strip"] = strip_path if args.video else None
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=2)
-        print(f"wrote {args.json}", file=sys.stderr)
+        _write_report(args.json, report)
     return 0
 
 
@@ -461,9 +459,7 @@ def run_feedback(args: argparse.Namespace) -> int:
             "video": args.video,
             "strip": strip_path if args.video else None,
         }
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=2)
-        print(f"wrote {args.json}", file=sys.stderr)
+        _write_report(args.json, report)
     return 0
 
 
@@ -530,9 +526,7 @@ def run_family(args: argparse.Namespace) -> int:
             "ghost_offset_m": args.ghost_offset,
             "video": args.video,
         }
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=2)
-        print(f"wrote {args.json}", file=sys.stderr)
+        _write_report(args.json, report)
     return 0
 
 
@@ -597,10 +591,14 @@ def run_speed_turn(args: argparse.Namespace) -> int:
             "video": args.video,
             "strip": strip_path if args.video else None,
         }
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=2)
-        print(f"wrote {args.json}", file=sys.stderr)
+        _write_report(args.json, report)
     return 0
+
+
+def _write_report(path: str, report: dict) -> None:
+    with open(path, "w") as f:
+        json.dump(report, f, indent=2)
+    print(f"wrote {path}", file=sys.stderr)
 
 
 #: Arrow length per newton of push (m/N): a 150 N push is drawn 0.9 m long.
