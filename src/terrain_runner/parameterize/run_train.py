@@ -167,7 +167,12 @@ def plot_coverage(path: Path, family, walk) -> None:
         for sign in (1, -1) if abs(p) > 1e-9 else (1,):
             mirrored = sign < 0
             if not s.solved:
-                mark(sign * p, v, "rs", "failed")
+                mark(
+                    sign * p,
+                    v,
+                    "rs" if not mirrored else "ms",
+                    "failed" if not mirrored else "failed (mirror)",
+                )
             elif not s.optimized:
                 mark(
                     sign * p,
