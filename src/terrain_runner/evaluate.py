@@ -74,7 +74,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--fine",
         action="store_true",
-        help="parameterize run: the 0.25 m/s x 1° grid (175 points) instead of 0.5 m/s x 2° (49)",
+        help="parameterize run: the 0.25 m/s x 1° grid (169 points) instead of 0.5 m/s x 2° (49)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(

@@ -1,7 +1,7 @@
 """``evaluate run --stage parameterize``: the run family on the (ϕ, v) grid (§4.1).
 
 The grid is the box every 0.5 m/s × 2° (49 points; ``--fine``: 0.25 m/s × 1°,
-175 points). At each point the controller is the family's interpolant (Eq. 7
+169 points). At each point the controller is the family's interpolant (Eq. 7
 over the mirrored centres) under the run's foresight, run from ``trials`` noisy
 starts (the feedback harness's noise) for ``cycles`` cycles; the same starts
 serve every point. A point counts when at least ``POINT_SUCCESS`` of its runs
