@@ -25,12 +25,6 @@ POINT_SUCCESS = 0.9
 CYCLES = 10
 
 
-def family_centres(folder, dim: int):
-    from terrain_runner.parameterize.train import family_model
-
-    return family_model(folder, dim)
-
-
 def run_grid_metrics(
     folder, *, trials: int = 20, cycles: int = CYCLES, seed: int = 0, fine: bool = False,
     progress=None,
@@ -39,11 +33,11 @@ def run_grid_metrics(
 
     from terrain_runner.feedback.foresight import ForesightConfig
     from terrain_runner.parameterize.continuation import plane_rbf
-    from terrain_runner.parameterize.train import load_family
+    from terrain_runner.parameterize.train import family_model, load_family
 
     family = load_family(folder)
     cfg = family.cfg
-    thetas, Z, _ = family_centres(folder, family.dim)
+    thetas, Z, _ = family_model(folder, family.dim)
     predict = plane_rbf(thetas, Z, (cfg.grid[1], cfg.grid[0]))
     starts = family.noisy_starts(trials, np.random.default_rng([seed, 7]))
     law_alone = ForesightConfig(enabled=False)

@@ -37,6 +37,7 @@ the runs that succeed also average ϕ̄ and v̄ within ``turn_tol`` and
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -360,13 +361,10 @@ class RunFamily:
         speed = np.linalg.norm(disp, axis=2) / T_c
         ang = np.unwrap(np.arctan2(disp[..., 1], disp[..., 0]), axis=1)
         turn = np.rad2deg(np.diff(ang, axis=1))  # per step
-        with np.errstate(all="ignore"):
-            import warnings
-
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # a run that fell: NaN
-                v_bar = np.nanmean(speed, axis=1)
-                p_bar = np.nanmean(turn, axis=1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a run that fell early: all NaN
+            v_bar = np.nanmean(speed, axis=1)
+            p_bar = np.nanmean(turn, axis=1)
         ok = st.survived
         # head sway (d_h in the facing frame) at the fragment boundaries
         head = np.full(n, 0.0)

@@ -127,7 +127,7 @@ def step_length_model(family, solved) -> dict:
         starts = family.noisy_starts(4, np.random.default_rng([cfg.seed, 5, s.order]))
         st, m = family.run(tuple(s.theta), np.array(s.z), starts, cfg.validation_cycles)
         ok = m["survived"]
-        T_c = family.controller(tuple(s.theta), np.array(s.z)).loop.ref.duration
+        T_c = family.member(s.z[-2], family.frames(s.z[-1])).ref.duration
         v_all.extend(m["speed"][ok])
         l_all.extend(m["speed"][ok] * T_c / 2)
     v, lengths = np.array(v_all), np.array(l_all)
