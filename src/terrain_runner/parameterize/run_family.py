@@ -62,8 +62,10 @@ STEP = {"a": 0.04, "alpha": 0.04, "beta": 0.04}
 
 
 @dataclass(frozen=True)
-class RunWeights:
-    """Eq. 8's weights: per s short of the cycles, per m of head sway, per degree, m/s, step/s."""
+class FamilyWeights:
+    """Eq. 8's weights for the family: per s short of the cycles, per m of head sway, per degree
+    of turn a step, per m/s, per step/s (the feedback stage's
+    :class:`~terrain_runner.feedback.objective.RunWeights` weighs Episodes' per-cycle turns in rad)."""
 
     time: float = 10.0
     head: float = 5.0
@@ -107,7 +109,7 @@ class RunFamilyConfig:
     accept: float = 0.9
     speed_tol: float = 0.2
     turn_tol: float = 1.0
-    weights: RunWeights = field(default_factory=RunWeights)
+    weights: FamilyWeights = field(default_factory=FamilyWeights)
     foresight: dict | None = None
     seed: int = 0
 
@@ -146,10 +148,10 @@ class RunFamilyConfig:
                 d[k] = tuple(float(v) for v in d[k])
         if "weights" in d:
             w = dict(d["weights"] or {})
-            bad = set(w) - {f.name for f in dataclasses.fields(RunWeights)}
+            bad = set(w) - {f.name for f in dataclasses.fields(FamilyWeights)}
             if bad:
                 raise ValueError(f"unknown weights {sorted(bad)}")
-            d["weights"] = RunWeights(**w)
+            d["weights"] = FamilyWeights(**w)
         return cls(**d)
 
     def lattice(self, fine: bool = False) -> list[tuple[float, float]]:
