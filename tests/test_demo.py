@@ -101,7 +101,10 @@ def test_demo_agrees_with_play_feedback(demo, tmp_path):
         assert (
             main(["play", str(REPO / "skills" / s["skill"]), "--feedback", "--json", str(out)]) == 0
         )
-        assert json.loads(out.read_text())["closed_loop_fell_at_s"] == s["fell_at_s"]
+        played = json.loads(out.read_text())
+        assert played["closed_loop_fell_at_s"] == s["fell_at_s"]
+        assert played["closed_loop_success"] == s["success"]
+        assert played["controller"] == s["controller"]
 
 
 def test_demo_shows_each_obstacle_in_every_frame(demo):

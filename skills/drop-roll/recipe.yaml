@@ -65,6 +65,7 @@ feedback:
     sigma0: 0.2
     resample_every: 2
     seed: 0
+  foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}
 # Parameterization (terrain-runner parameterize drop-roll): a family over drop
 # height h (§4.2), z_h = (â_h at 3 knots plus stance and swing knee offsets,
 # β, Δu, Δv; no α, as in the paper).

@@ -44,6 +44,7 @@ feedback:
     sigma0: 0.2
     resample_every: 2
     seed: 0
+  foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}
 # Parameterization (terrain-runner parameterize jump): a family over step
 # height h (§4.2), z_h = (â_h at 2 knots, α, β, Δu, Δv) plus offsets on the
 # stance knee, swing knee and stance ankle (the paper adds the stance knee and

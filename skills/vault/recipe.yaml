@@ -55,6 +55,7 @@ feedback:
     sigma0: 0.2
     resample_every: 2
     seed: 0
+  foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}
 # Parameterization (terrain-runner parameterize vault): a family over box
 # height h (§4.2), z_h = (â_h at 3 knots, one a phase, on the vault's action
 # set, which already holds the knees and the supporting shoulder, §4.2.1;

@@ -35,6 +35,9 @@ class SkillRules:
       phases: the feedback phase detector (``feedback.phases.detector_for``):
         ``"clock"`` (the reference's phases), ``"vault"`` or ``"drop-roll"``.
       grip: whether a recipe may ask for the hand-box joint.
+      on_obstacle: the bodies that may touch the obstacle (the vault's box:
+        the hands); the closed loop flags a touch by any other, which fails
+        the task, so that foresight can avoid it. None: not watched.
       feedback_actions, feedback_sensors, feedback_mirror: the paper's feedback
         sets (§3): action roles, the sensory parts per phase, whether left-stance
         phases are mirrored.
@@ -59,6 +62,7 @@ class SkillRules:
     feedback_actions: tuple[str, ...]
     feedback_sensors: tuple[tuple[str, ...], ...]
     feedback_mirror: bool = True
+    on_obstacle: tuple[str, ...] | None = None
     heights: tuple[float, float] | None = None
     explore_heights: tuple[float, float] | None = None
     alpha: bool = True
@@ -116,6 +120,7 @@ VAULT = SkillRules(
         RUN_SENSORS + ("swing_foot",),
     ),
     feedback_mirror=False,
+    on_obstacle=skeleton.HAND_BODIES,
     heights=(0.6, 1.0),
     explore_heights=(0.4, 1.3),
 )

@@ -136,6 +136,8 @@ class Episode:
         (b, S, nbody; one step behind, as MuJoCo's sensors), ``sites`` and
         ``sensordata``; NaN (or False) after a fall.
       end_state: ``(b, nstate)`` the last state (at the fall, for a fallen one).
+      obstacle_touch: ``(b,)`` whether a body not allowed on the obstacle
+        touched it (the vault's box: anything but the hands), before any fall.
     """
 
     fall_step: np.ndarray
@@ -150,6 +152,7 @@ class Episode:
     boundary_deviation: np.ndarray | None = None
     steps: dict | None = None
     end_state: np.ndarray | None = None
+    obstacle_touch: np.ndarray | None = None
 
     @property
     def survived(self) -> np.ndarray:
@@ -187,7 +190,10 @@ class ClosedLoop:
         nthread: int | None = None,
         control_steps: int | None = None,
         phases=None,
+        on_obstacle: tuple[str, ...] | None = None,
     ):
+        """``on_obstacle``: the bodies that may touch a vault box (:attr:`Episode.obstacle_touch`
+        flags any other); None: the box is not watched."""
         control_steps = ref.F if control_steps is None else int(control_steps)
         self.model = model
         self.ref = ref
@@ -203,6 +209,17 @@ class ClosedLoop:
         self._bad = np.array([b not in allowed for b in skeleton.BODY_NAMES])
         self._feet = np.array([skeleton.BODY_NAMES.index(b) for b in skeleton.FOOT_BODIES])
         self._pelvis = model.body(skeleton.ROOT_BODY).id
+        self._obstacle_cols = np.array(
+            []
+            if on_obstacle is None
+            else [
+                model.sensor_adr[k]
+                for k in range(model.nsensor)
+                if model.sensor(k).name.startswith("touch_")
+                and model.sensor(k).name.split("_", 2)[2] not in on_obstacle
+            ],
+            int,
+        )
         if ref.F % control_steps:
             raise ValueError(
                 f"control_steps {control_steps} must divide the fragment's {ref.F} steps"
@@ -293,6 +310,7 @@ class ClosedLoop:
         dev_n = np.zeros(b)
         n_max = max(s.n(p) for p in range(s.n_phases))
         bdev = np.full((b, G + 1, n_max), np.nan)
+        box_touch = np.zeros(b, bool)
         off_steps = np.full((b, 2), TOUCH_GAP)  # a contact at the very start counts as a step
         if a_hat is None:
             a_hat = np.zeros((1, s.n_phases, s.m))
@@ -410,6 +428,10 @@ class ClosedLoop:
             bad[res.failed] = True
             fell = bad.any(axis=1)
             first = np.where(fell, bad.argmax(axis=1), -1)
+            if len(self._obstacle_cols):
+                on_box = (res.sensordata[:, :, self._obstacle_cols] > 0).any(axis=2)
+                before = np.arange(c)[None] <= np.where(fell, first, c)[:, None]
+                box_touch[ids] |= (on_box & before).any(axis=1)
             fall[ids[fell]] = t0 + first[fell]
             alive[ids[fell]] = False
             # touch-downs: a foot's contact begins after at least TOUCH_GAP steps off
@@ -436,6 +458,7 @@ class ClosedLoop:
             boundary_deviation=bdev,
             steps=steps_rec,
             end_state=state,
+            obstacle_touch=box_touch,
         )
 
 

@@ -181,8 +181,7 @@ def feedback_metrics(
     foresight (closed loop), beside the law alone and the open loop.
     """
     skill, _track, model, ref, setup = load_setup(folder)
-    fcfg = setup.foresight_config()
-    if fcfg is not None and ref.cyclic:
+    if setup.foresight_config() is not None:
         return _foresight_metrics(
             folder,
             trials=trials,
@@ -223,11 +222,7 @@ def feedback_metrics(
     t0 = time.process_time()
     for mode, M, a_hat in _modes(policy):
         ep, ok = simulate(noisy, M, a_hat)
-        res = {"start_noise_success": float(ok.mean())}
-        if task is None:
-            res["start_noise_median_cycles"] = float(np.median(ep.survival_steps() / cycle_steps))
-        else:
-            res["criteria"] = {k: float(np.mean(v)) for k, v in task.check(ep)[1].items()}
+        res = _noise_result(ep, ok, task, cycle_steps)
         if progress:
             progress(f"{mode}: start noise {res['start_noise_success']:.1%}")
         rates = []
@@ -241,10 +236,25 @@ def feedback_metrics(
     return _interface(out)
 
 
+def _noise_result(ep, ok, task, cycle_steps: int) -> dict:
+    """A law's noisy-start result: its success and, for the run, median cycles run, or,
+    for a clearing skill, each task criterion's rate."""
+    res = {"start_noise_success": float(ok.mean())}
+    if task is None:
+        res["start_noise_median_cycles"] = float(np.median(ep.survival_steps() / cycle_steps))
+    else:
+        res["criteria"] = {k: float(np.mean(v)) for k, v in task.check(ep)[1].items()}
+    return res
+
+
 def _foresight_metrics(
     folder, *, trials: int, seed: int, progress, noise_scale: float, push_trials: int | None
 ) -> dict:
-    """The run's harness for a law under foresight: open loop, law alone, controller."""
+    """The harness for a law under foresight: open loop, law alone, controller.
+
+    The run succeeds by surviving 20 cycles; a clearing skill by its task check
+    over its clip (:class:`~terrain_runner.feedback.clearing.ClearingTask`).
+    """
     from tqdm import tqdm
 
     from terrain_runner.feedback.foresight import ForesightController
@@ -254,12 +264,17 @@ def _foresight_metrics(
     fcfg = setup.foresight_config()
     loop = make_loop(skill, model, ref, setup)
     cycle_steps = ref.K * ref.F
-    G = RUN_CYCLES * ref.K
+    if ref.cyclic:
+        G, window, task = RUN_CYCLES * ref.K, (cycle_steps, 4 * cycle_steps), None
+    else:
+        from terrain_runner.feedback.clearing import ClearingTask
+
+        G, window, task = ref.K, (0, cycle_steps - Push.steps), ClearingTask(skill, loop)
     rng = np.random.default_rng(seed)
     noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
     pt = trials if push_trials is None else push_trials
     clean = np.repeat(ref.start_state[None], pt, axis=0)
-    pushes = _pushes(rng, pt, cycle_steps, 4 * cycle_steps)
+    pushes = _pushes(rng, pt, *window)
     out: dict = {
         "skill": skill,
         "stage": "feedback",
@@ -267,25 +282,25 @@ def _foresight_metrics(
         "push_trials": pt,
         "seed": seed,
         "noise_scale": noise_scale,
-        "cycles_goal": RUN_CYCLES,
         "controller": {"law": setup.method, "foresight": fcfg.to_dict()},
     }
+    if task is None:
+        out["cycles_goal"] = RUN_CYCLES
     # first, while nothing else of this harness runs: one run at a time on one thread
     out.update(realtime_factor_1core(folder, noisy[: min(4, trials)], G))
     if progress:
         progress(f"real-time factor on one core: {out['realtime_factor_1core']:.2f}")
     t0 = time.process_time()
+
+    def law_success(starts, MM, aa, push=None):
+        ep = loop.simulate(starts, G, M=MM, a_hat=aa, push=push, record_steps=task is not None)
+        return ep, (ep.survived if task is None else task.check(ep)[0])
+
     M, a_hat = [Mk[None] for Mk in policy.M], policy.a_hat[None]
     for mode, MM, aa in (("open_loop", None, None), ("law_only", M, a_hat)):
-        ep = loop.simulate(noisy, G, M=MM, a_hat=aa)
-        res = {
-            "start_noise_success": float(ep.survived.mean()),
-            "start_noise_median_cycles": float(np.median(ep.survival_steps() / cycle_steps)),
-        }
-        rates = [
-            float(loop.simulate(clean, G, M=MM, a_hat=aa, push=pushes[f]).survived.mean())
-            for f in PUSH_FORCES
-        ]
+        ep, ok = law_success(noisy, MM, aa)
+        res = _noise_result(ep, ok, task, cycle_steps)
+        rates = [float(law_success(clean, MM, aa, pushes[f])[1].mean()) for f in PUSH_FORCES]
         _push_summary(res, rates)
         out[mode] = res
         if progress:
@@ -304,6 +319,7 @@ def _foresight_metrics(
         dynamic_ncols=True,
         disable=progress is None,
     )
+    goal = f"ran {RUN_CYCLES} cycles" if task is None else "did the task"
     res, rates, stats = {}, [], []
     done = 0
     for name, starts, push in conditions:
@@ -312,18 +328,28 @@ def _foresight_metrics(
         def tick(_g, _G, n=n):
             bar.update(n)
 
-        st = ctl.run(starts, G, push=push, progress=tick)
+        st = ctl.run(starts, G, push=push, progress=tick, record_steps=task is not None)
         done += len(starts) * G
         bar.n = done  # runs that all fell end early
         bar.refresh()
         stats.append(st)
-        if push is None:
-            res["start_noise_success"] = float(st.survived.mean())
-            res["start_noise_median_cycles"] = float(np.median(st.survival_steps() / cycle_steps))
-            res.update(_run_quality(loop, ref, st.boundary_states, st.survived))
+        if task is None:
+            ok = st.survived
         else:
-            rates.append(float(st.survived.mean()))
-        bar.write(f"law + foresight, {name}: {st.survived.mean():.1%} ran {RUN_CYCLES} cycles")
+            ok, crit = task.check(st.episode())
+            st.steps = None  # the per-step records are large: keep only the stats
+        if push is None:
+            res["start_noise_success"] = float(ok.mean())
+            if task is None:
+                res["start_noise_median_cycles"] = float(
+                    np.median(st.survival_steps() / cycle_steps)
+                )
+                res.update(_run_quality(loop, ref, st.boundary_states, st.survived))
+            else:
+                res["criteria"] = {k: float(np.mean(v)) for k, v in crit.items()}
+        else:
+            rates.append(float(ok.mean()))
+        bar.write(f"law + foresight, {name}: {ok.mean():.1%} {goal}")
     bar.close()
     _push_summary(res, rates)
     res["physics_per_step"] = float(
@@ -335,12 +361,13 @@ def _foresight_metrics(
     out["closed_loop"] = res
     out["core_seconds_eval"] = time.process_time() - t0
     out = _interface(out)
-    out["median_cycles"] = res["start_noise_median_cycles"]
     out["success_rate_noise_law_only"] = out["law_only"]["start_noise_success"]
-    out["median_cycles_law_only"] = out["law_only"]["start_noise_median_cycles"]
-    out["mean_joint_error_deg"] = res["mean_joint_error_deg"]
-    out["speed_mps"] = res["speed_mps"]
-    out["reference_speed_mps"] = reference_speed(loop, ref)
+    if task is None:
+        out["median_cycles"] = res["start_noise_median_cycles"]
+        out["median_cycles_law_only"] = out["law_only"]["start_noise_median_cycles"]
+        out["mean_joint_error_deg"] = res["mean_joint_error_deg"]
+        out["speed_mps"] = res["speed_mps"]
+        out["reference_speed_mps"] = reference_speed(loop, ref)
     return out
 
 

@@ -15,7 +15,9 @@ foresight to any skill's law, acting at every control fragment (0.1 s):
 3. **apply** the cheapest of the law's action and the samples for one fragment.
 
 The cost of a candidate is the mean scaled deviation ‖δs/σ_s‖ from the
-reference over its control points, plus ``fall_cost`` for a fall. The
+reference over its control points, plus ``fall_cost`` for a fall or for a
+touch of the obstacle that fails the skill's task (the vault's box by
+anything but the hands). The
 samples come from a :class:`numpy.random.Generator` made from ``seed`` and
 the fragment index, so a run is deterministic. Every foresight simulation is
 counted in :attr:`ForesightStats.sim_steps`, so its cost shows in the
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from terrain_runner.feedback.closedloop import ClosedLoop, Push
+from terrain_runner.feedback.closedloop import ClosedLoop, Episode, Push
 from terrain_runner.feedback.policy import FeedbackPolicy
 
 
@@ -91,6 +93,10 @@ class ForesightStats:
       actions: ``(b, G, m)`` the applied actions (right-stance frame).
       wall_seconds, cpu_seconds: time spent.
       qpos: ``(b, G·F, nq)`` per-step qpos when asked for (NaN after a fall).
+      steps: per-step records as :attr:`Episode.steps <terrain_runner.feedback.closedloop.Episode>`
+        when asked for (a clearing skill's task check reads them).
+      end_state: ``(b, nstate)`` the last state (at the fall, for a fallen run),
+        when steps are recorded.
     """
 
     fall_step: np.ndarray
@@ -104,6 +110,8 @@ class ForesightStats:
     wall_seconds: float
     cpu_seconds: float
     qpos: np.ndarray | None = None
+    steps: dict | None = None
+    end_state: np.ndarray | None = None
 
     @property
     def survived(self) -> np.ndarray:
@@ -111,6 +119,25 @@ class ForesightStats:
 
     def survival_steps(self) -> np.ndarray:
         return np.where(self.fall_step < 0, self.n_steps, self.fall_step)
+
+    def episode(self) -> Episode:
+        """The applied runs as an :class:`Episode`, for a task check (needs recorded steps)."""
+        if self.steps is None:
+            raise ValueError("record_steps=True is needed for an episode")
+        b, G1 = self.boundary_states.shape[:2]
+        nan3 = np.full((b, G1, 3), np.nan)
+        return Episode(
+            fall_step=self.fall_step,
+            n_steps=self.n_steps,
+            boundary=nan3,
+            heading=np.full((b, G1), np.nan),
+            head=nan3,
+            touchdowns=np.zeros((b, G1 - 1), int),
+            action_size=np.nanmean(np.abs(self.actions), axis=(1, 2)),
+            deviation=np.full(b, np.nan),
+            steps=self.steps,
+            end_state=self.end_state,
+        )
 
     @property
     def physics_per_step(self) -> float:
@@ -171,8 +198,9 @@ class ForesightController:
         )
         per_frag = F // self.loop.control_steps
         first_fall = np.where((e.fall_step >= 0) & (e.fall_step < F), e.fall_step, -1)
+        failed = (e.fall_step >= 0) | e.obstacle_touch
         return (
-            e.deviation + self.cfg.fall_cost * (e.fall_step >= 0),
+            e.deviation + self.cfg.fall_cost * failed,
             e.states[:, per_frag],
             first_fall,
         )
@@ -243,11 +271,14 @@ class ForesightController:
         start_fragment: int = 0,
         progress=None,
         record_qpos: bool = False,
+        record_steps: bool = False,
     ) -> ForesightStats:
         """Control ``b`` runs for ``n_fragments`` fragments (optionally pushed), all at once.
 
         ``record_qpos`` keeps every physics step's qpos (``ForesightStats.qpos``,
-        NaN after a fall), for a video.
+        NaN after a fall), for a video; ``record_steps`` keeps every per-step
+        record (``ForesightStats.steps``, :meth:`ForesightStats.episode`), for a
+        clearing skill's task check.
         """
         loop = self.loop
         F = loop.ref.F
@@ -262,7 +293,8 @@ class ForesightController:
         frags = np.zeros(b, int)
         bstates = np.full((b, G + 1, state.shape[1]), np.nan)
         actions = np.full((b, G, loop.structure.m), np.nan)
-        qpos = np.full((b, G * F, loop.model.nq), np.nan) if record_qpos else None
+        record = record_qpos or record_steps
+        steps_rec: dict | None = None
         applied = 0
         for g in range(G):
             ids = np.flatnonzero(alive)
@@ -278,7 +310,7 @@ class ForesightController:
             actions[ids, g] = a
             sampled[ids] += smp
             applied += len(ids) * F
-            if self.sampling and p is None and not record_qpos:
+            if self.sampling and p is None and not record:
                 # undisturbed, the run is the chosen candidate's first fragment, already simulated
                 fell = first_fall >= 0
                 fall[ids[fell]] = g * F + first_fall[fell]
@@ -293,10 +325,19 @@ class ForesightController:
                     push=p,
                     start_fragment=gg,
                     first_action=a if self.sampling else None,  # off: the law's own path
-                    record_steps=record_qpos,
+                    record_steps=record,
                 )
-                if record_qpos:
-                    qpos[ids, g * F : (g + 1) * F] = e.steps["qpos"]
+                if record:
+                    if steps_rec is None:
+                        steps_rec = {
+                            key: np.zeros((b, G * F) + v.shape[2:], bool)
+                            if v.dtype == bool
+                            else np.full((b, G * F) + v.shape[2:], np.nan)
+                            for key, v in e.steps.items()
+                            if record_steps or key == "qpos"
+                        }
+                    for key, rec in steps_rec.items():
+                        rec[ids, g * F : (g + 1) * F] = e.steps[key]
                 fell = e.fall_step >= 0
                 fall[ids[fell]] = g * F + e.fall_step[fell]
                 alive[ids[fell]] = False
@@ -305,6 +346,8 @@ class ForesightController:
                 progress(g + 1, G)
         ids = np.flatnonzero(alive)
         bstates[ids, G] = state[ids]
+        if record and steps_rec is None:  # nothing ran
+            steps_rec = {"qpos": np.full((b, 0, loop.model.nq), np.nan)}
         return ForesightStats(
             fall_step=fall,
             n_steps=G * F,
@@ -316,5 +359,7 @@ class ForesightController:
             actions=actions,
             wall_seconds=time.perf_counter() - t_wall,
             cpu_seconds=time.process_time() - t_cpu,
-            qpos=qpos,
+            qpos=None if steps_rec is None else steps_rec["qpos"],
+            steps=steps_rec if record_steps else None,
+            end_state=state if record_steps else None,
         )

@@ -101,6 +101,8 @@ def make_loop(skill: str, model, ref: FeedbackReference, setup: FeedbackSetup, *
     rules = SKILL_RULES.get(skill)
     if rules is not None and rules.fall_height is not None:
         kw.update(allowed=rules.allowed_contacts, fall_height=rules.fall_height)
+    if rules is not None:
+        kw.update(on_obstacle=rules.on_obstacle)
     return ClosedLoop(
         model, ref, setup.structure, control_steps=setup.control_steps, nthread=nthread, **kw
     )

@@ -7,6 +7,11 @@ feedback harness's noise: joints σ = 0.05 rad, root velocity σ = 0.2 m/s).
 A grid point succeeds when at least ``POINT_SUCCESS`` of its trials do the
 skill's task (:class:`~terrain_runner.feedback.clearing.ClearingTask`).
 
+A skill whose recipe sets ``feedback.foresight`` is measured as its controller
+runs: each member's law under that foresight
+(:meth:`~terrain_runner.parameterize.family.HeightFamily.run_foresight`); the
+law alone runs beside it from the same starts (``success_law_only``).
+
 Beyond the range the grid goes on, a step at a time, up and down to the
 continuation's ``explore`` limits, until a point fails: how far the family
 reaches.
@@ -45,17 +50,26 @@ def parameterize_metrics(folder, *, trials: int = 100, seed: int = 0, progress=N
     predict = rbf_model(thetas, Z, cfg.step)
     rng = np.random.default_rng([seed, 7])
     starts = family.noisy_starts(trials, rng)
+    fcfg = family.setup.foresight_config()
     t0 = time.process_time()
+    physics = {"sim": 0, "applied": 0}
 
     def point(h: float) -> dict:
         z = family.clip(predict(h)[0])
         r = family.simulate(h, z[None], starts)
-        rate = float(r["ok"].mean())
+        law_rate = float(r["ok"].mean())
+        rate = law_rate
+        if fcfg is not None:
+            ok, st = family.run_foresight(h, z, starts, fcfg)
+            rate = float(ok.mean())
+            physics["sim"] += st.sim_steps
+            physics["applied"] += st.applied_steps
         u, v = family.uv(z)
         inside = thetas.min() - 1e-9 <= h <= thetas.max() + 1e-9
         out = {
             "h": float(h),
             "success": rate,
+            "success_law_only": law_rate,
             "ok": rate >= POINT_SUCCESS,
             "centre": bool(np.isclose(thetas, h, atol=1e-6).any()),
             "extrapolated": not inside,
@@ -63,7 +77,8 @@ def parameterize_metrics(folder, *, trials: int = 100, seed: int = 0, progress=N
             "v_h": v,
         }
         if progress:
-            progress(f"h = {h:.2f} m: {rate:.0%}{' (extrapolated)' if not inside else ''}")
+            law = f" (law alone {law_rate:.0%})" if fcfg is not None else ""
+            progress(f"h = {h:.2f} m: {rate:.0%}{law}{' (extrapolated)' if not inside else ''}")
         return out
 
     pts = [point(h) for h in grid(*cfg.range)]
@@ -103,6 +118,14 @@ def parameterize_metrics(folder, *, trials: int = 100, seed: int = 0, progress=N
         "point_success": POINT_SUCCESS,
         "grid_success_rate": float(np.mean(ok)),
         "grid_mean_trial_success": float(np.mean([p["success"] for p in pts])),
+        "controller": {
+            "law": family.setup.method,
+            "foresight": None if fcfg is None else fcfg.to_dict(),
+        },
+        "grid_success_rate_law_only": float(
+            np.mean([p["success_law_only"] >= POINT_SUCCESS for p in pts])
+        ),
+        "physics_per_step": (physics["sim"] / physics["applied"] if physics["applied"] else 1.0),
         "grid": pts,
         "beyond": beyond,
         "solved_centres": [float(t) for t in thetas],

@@ -22,6 +22,7 @@ the soles below the box top while over it).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,7 @@ from terrain_runner.feedback import sensing
 from terrain_runner.feedback.clearing import _SOLES, ClearingTask
 from terrain_runner.feedback.closedloop import FeedbackReference, perturb_states
 from terrain_runner.feedback.evaluate import JOINT_SIGMA, ROOT_VEL_SIGMA
+from terrain_runner.feedback.foresight import ForesightConfig, ForesightController
 from terrain_runner.feedback.policy import FeedbackPolicy, role_joint
 from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
 from terrain_runner.sim.simulation import split_state
@@ -455,12 +457,9 @@ class HeightFamily:
         ep = self._run(h, var, z[None], starts)
         return var.task.check(ep)[0], ep
 
-    def _run(self, h: float, var: _Variant, Z: np.ndarray, starts: np.ndarray):
-        """Candidates ``Z`` (all of ``var``'s β) from every start: one batched closed loop.
-
-        Each rollout gets its candidate's α-scaled ã and s̃ (Eqs. 5–6), â and start.
-        """
-        loop, n = var.loop, len(starts)
+    def _member_refs(self, var: _Variant, Z: np.ndarray, n: int):
+        """Each candidate's α-scaled ã (plus its extra actions) and s̃ (Eqs. 5–6), ``n`` copies each."""
+        loop = var.loop
         alpha = np.repeat(Z[:, -4], n)
         ref_ctrl = alpha[:, None, None, None] * (loop.ref.ctrl[None] - var.ctrl_mean)
         ref_ctrl += var.ctrl_mean
@@ -470,6 +469,15 @@ class HeightFamily:
         for v, mean, kind in zip(var.s_ref, var.s_mean, var.kinds, strict=True):
             centre = np.where(kind, 0.0, mean)
             s_ref.append(alpha[:, None, None] * (v[None] - centre) + centre)
+        return ref_ctrl, s_ref
+
+    def _run(self, h: float, var: _Variant, Z: np.ndarray, starts: np.ndarray):
+        """Candidates ``Z`` (all of ``var``'s β) from every start: one batched closed loop.
+
+        Each rollout gets its candidate's α-scaled ã and s̃ (Eqs. 5–6), â and start.
+        """
+        loop, n = var.loop, len(starts)
+        ref_ctrl, s_ref = self._member_refs(var, Z, n)
         return loop.simulate(
             self.starts_for(h, Z, starts),
             loop.ref.K,
@@ -479,6 +487,34 @@ class HeightFamily:
             ref_sensory=s_ref,
             record_steps=True,
         )
+
+    # ---- the member under foresight ---------------------------------------------
+    def controller(self, h: float, z: np.ndarray, foresight: ForesightConfig):
+        """The member ``(h, z)`` as a :class:`ForesightController` and its task check.
+
+        Its closed loop tracks the member's own ã and s̃ (α, the extra actions,
+        the lift onto the obstacle) and its law carries â + â_h; the foresight
+        samples around that law (:mod:`terrain_runner.feedback.foresight`).
+        """
+        z = self.clip(np.asarray(z, float))
+        var = self.variant(h, int(self.frames(z[-3:-2])[0]))
+        ref_ctrl, s_ref = self._member_refs(var, z[None], 1)
+        loop = copy.copy(var.loop)
+        loop.ref = dataclasses.replace(var.loop.ref, ctrl=ref_ctrl[0])
+        loop._s_ref = [v[0] for v in s_ref]
+        policy = dataclasses.replace(self.policy, a_hat=self.a_hat_of(z)[0])
+        return ForesightController(loop, policy, foresight), var.task
+
+    def run_foresight(
+        self, h: float, z: np.ndarray, starts: np.ndarray, foresight: ForesightConfig
+    ):
+        """The member ``(h, z)`` under foresight from ``starts``: ``(success, stats)``."""
+        ctl, task = self.controller(h, z, foresight)
+        z = np.asarray(z, float)
+        st = ctl.run(self.starts_for(h, z[None], starts), ctl.loop.ref.K, record_steps=True)
+        ok = task.check(st.episode())[0]
+        st.steps = None  # large: the caller keeps the stats
+        return ok, st
 
     def contact_term(self, task: ClearingTask, ep) -> np.ndarray:
         """E_c (§4.2.1), m: how far the soles dip below the obstacle top where they must clear it.

@@ -5,7 +5,8 @@ controller), the demo shows the three clearing skills that have learned
 feedback: the jump onto its 0.31 m step, the speed vault over its 0.7 m box
 and the drop-roll off its 0.9 m ledge. Each runs from the start of its
 tracked reference (its run-up) on the course it was tracked on, under its
-committed feedback policy (``skills/SKILL/feedback.npz``), exactly as
+committed controller (the law ``skills/SKILL/feedback.npz`` under the
+recipe's sampled foresight, :mod:`terrain_runner.feedback.foresight`), exactly as
 ``terrain-runner play skills/SKILL --feedback`` simulates it: the character
 moves only by its servos, from the exact reference start, with no noise.
 
@@ -74,6 +75,7 @@ class SkillRun:
       fell_at_s: time (s from the start) the skill's fall rule fired, or None.
       success: the task check's verdict.
       task_check: the task check's criteria, each True or False.
+      controller: what acted: the law alone, or its foresight's settings.
     """
 
     skill: str
@@ -86,6 +88,7 @@ class SkillRun:
     fell_at_s: float | None
     success: bool
     task_check: dict[str, bool] = field(default_factory=dict)
+    controller: str | dict = "law"
 
     @property
     def duration(self) -> float:
@@ -101,10 +104,11 @@ def _hold_after_fall(q: np.ndarray) -> np.ndarray:
 
 
 def simulate_skill(folder: str | os.PathLike) -> SkillRun:
-    """Simulate a clearing skill's feedback policy once, from its exact reference start.
+    """Simulate a clearing skill's controller once, from its exact reference start.
 
     The same setup as ``play SKILL --feedback`` (the skill's recipe, tracked
-    reference, fall rule and policy), one rollout of the whole reference.
+    reference, fall rule and policy), one rollout of the whole reference: the
+    law under the recipe's foresight where it sets one, else the law alone.
 
     Raises:
       InputError: the folder has no policy, or it is not a clearing skill.
@@ -123,13 +127,19 @@ def simulate_skill(folder: str | os.PathLike) -> SkillRun:
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = make_loop(skill, model, ref, setup, nthread=1)
     start = ref.start_state[None]
-    ep = loop.simulate(
-        start,
-        ref.K,
-        M=[Mk[None] for Mk in policy.M],
-        a_hat=policy.a_hat[None],
-        record_steps=True,
-    )
+    fcfg = setup.foresight_config()
+    if fcfg is None:
+        ep = loop.simulate(
+            start,
+            ref.K,
+            M=[Mk[None] for Mk in policy.M],
+            a_hat=policy.a_hat[None],
+            record_steps=True,
+        )
+    else:
+        from terrain_runner.feedback.foresight import ForesightController
+
+        ep = ForesightController(loop, policy, fcfg).run(start, ref.K, record_steps=True).episode()
     ok, details = ClearingTask(skill, loop).check(ep)
     nq = model.nq
     q = np.concatenate([start[:, 1 : 1 + nq], ep.steps["qpos"][0]], axis=0)
@@ -150,6 +160,7 @@ def simulate_skill(folder: str | os.PathLike) -> SkillRun:
         fell_at_s=None if fall < 0 else fall * float(ref.dt),
         success=bool(ok[0]),
         task_check={k: bool(v[0]) for k, v in details.items()},
+        controller="law" if fcfg is None else {"law + foresight": fcfg.to_dict()},
     )
 
 
@@ -405,8 +416,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         report = {
             "demo": "clearing skills under their learned feedback, from the exact reference start",
-            "controller": "each skill's committed feedback policy (feedback.npz), "
-            "as `terrain-runner play skills/SKILL --feedback`",
+            "controller": "each skill's committed controller (its law feedback.npz, under "
+            "its recipe's foresight), as `terrain-runner play skills/SKILL --feedback`",
             "skills": [
                 {
                     "skill": r.skill,
@@ -419,6 +430,7 @@ def run(args: argparse.Namespace) -> int:
                     "fell": r.fell_at_s is not None,
                     "fell_at_s": r.fell_at_s,
                     "task_check": r.task_check,
+                    "controller": r.controller,
                     "result": verdict(r),
                     "first_frame": f0,
                     "frames": n,

@@ -401,14 +401,24 @@ def run_feedback(args: argparse.Namespace) -> int:
     push = _push(args, ref, G)
     ep = loop.simulate(start2, G, M=M, a_hat=a_hat, push=push, record_steps=True)
     q = ep.steps["qpos"]
+    task = None
+    if not ref.cyclic:  # a clearing skill: its task check, open and closed loop
+        from terrain_runner.feedback.clearing import ClearingTask
+
+        task = ClearingTask(skill, loop)
+        success = [bool(v) for v in task.check(ep)[0]]
     fcfg = setup.foresight_config()
     if fcfg is not None:  # the skill's controller: the law under foresight
         from terrain_runner.feedback.foresight import ForesightController
 
         one = None if push is None else Push(push.start[1:], push.force[1:], push.steps)
-        st = ForesightController(loop, policy, fcfg).run(start, G, push=one, record_qpos=True)
+        st = ForesightController(loop, policy, fcfg).run(
+            start, G, push=one, record_qpos=True, record_steps=task is not None
+        )
         q = np.stack([q[0], st.qpos[0]])
         ep.fall_step[1] = st.fall_step[0]
+        if task is not None:
+            success[1] = bool(task.check(st.episode())[0][0])
     q = np.concatenate([np.repeat(start2[:, None, 1 : 1 + model.nq], 1, axis=1), q], axis=1)
     dt = ref.dt
     closed, opened = _held(q[1]), _held(q[0])
@@ -421,14 +431,17 @@ def run_feedback(args: argparse.Namespace) -> int:
     times = frame_times(duration, args.fps)
     idx = np.clip(np.round(times / dt).astype(int), 0, len(closed) - 1)
 
-    def say(f):
-        return "did not fall" if f is None else f"fell at {f:.2f} s"
+    def say(f, i):
+        out = "did not fall" if f is None else f"fell at {f:.2f} s"
+        if task is not None:
+            out += ", did the task" if success[i] else ", failed the task"
+        return out
 
     push_note = ""
     if push is not None:
         push_note = f", {args.push:g} N push at {args.push_at:g} s toward {args.push_dir:g} deg"
     print(
-        f"{skill}: closed loop {say(fell[1])}, open loop {say(fell[0])} "
+        f"{skill}: closed loop {say(fell[1], 1)}, open loop {say(fell[0], 0)} "
         f"({G * ref.fragment_duration:.1f} s simulated"
         + (f", noisy start seed {args.noise_seed}" if args.noise_seed is not None else "")
         + push_note
@@ -455,6 +468,8 @@ def run_feedback(args: argparse.Namespace) -> int:
             "controller": "law" if fcfg is None else {"law + foresight": fcfg.to_dict()},
             "closed_loop_fell_at_s": fell[1],
             "open_loop_fell_at_s": fell[0],
+            "closed_loop_success": None if task is None else success[1],
+            "open_loop_success": None if task is None else success[0],
             "ghost_offset_m": args.ghost_offset,
             "video": args.video,
             "strip": strip_path if args.video else None,
