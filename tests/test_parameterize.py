@@ -198,6 +198,16 @@ def test_family_height_changes_the_world_and_the_task(jump_family):
     assert u == pytest.approx(f.start_u0 + 0.3) and v == pytest.approx(f.start_v0 + 0.5)
 
 
+def test_drop_roll_family_raises_its_start_platform_with_the_ledge():
+    """The drop-roll starts on its ledge: a higher drop moves both, or the course is invalid."""
+    f = HeightFamily(REPO / "skills" / "drop-roll", FamilyConfig.for_skill("drop-roll"), nthread=1)
+    for h in (0.9, 1.4, 2.0):
+        c = f.course_at(h)
+        assert c.start_height == pytest.approx(h) and c.obstacles[0].height == pytest.approx(h)
+    m = f.model_at(2.0)
+    assert m.nq == f.base_model.nq
+
+
 def test_play_obstacle_height_runs_the_family_beside_the_base(tmp_path):
     """A family of one centre (the skill's own z) at h_0: both characters do the same."""
     import shutil

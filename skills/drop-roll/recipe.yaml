@@ -65,7 +65,13 @@ feedback:
     sigma0: 0.2
     resample_every: 2
     seed: 0
-  foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}
+  # The controller (ALGORITHMS.md §1): the law plus one step of sampled foresight,
+  # 8 candidates (σ 0.1 rad) scored over the fragment and 3 more; the law's own
+  # action is applied unsampled when its look-ahead costs < 1.5. On 80 noisy starts
+  # (seed 7, scripts/feedback/clearing_foresight_sweep.py): 79/80 against 30/80 for
+  # the law alone (always sampling: 79/80 at 31 simulations a step; 4 or 6
+  # candidates: 66/80, 76/80), sampling in 59 % of fragments (20 a step).
+  foresight: {samples: 8, sigma: 0.1, lookahead: 3, accept: 1.5, seed: 0}
 # Parameterization (terrain-runner parameterize drop-roll): a family over drop
 # height h (§4.2), z_h = (â_h at 3 knots plus stance and swing knee offsets,
 # β, Δu, Δv; no α, as in the paper).

@@ -44,7 +44,12 @@ feedback:
     sigma0: 0.2
     resample_every: 2
     seed: 0
-  foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}
+  # The controller (ALGORITHMS.md §1): the law plus one step of sampled foresight,
+  # 8 candidates (σ 0.1 rad) scored over the fragment and 3 more; the law's own
+  # action is applied unsampled when its look-ahead costs < 2.0. On 40 noisy starts
+  # (seed 7, scripts/feedback/clearing_foresight_sweep.py): 40/40 against 39/40 for
+  # the law alone, sampling in 24 % of fragments (10 simulations a step).
+  foresight: {samples: 8, sigma: 0.1, lookahead: 3, accept: 2.0, seed: 0}
 # Parameterization (terrain-runner parameterize jump): a family over step
 # height h (§4.2), z_h = (â_h at 2 knots, α, β, Δu, Δv) plus offsets on the
 # stance knee, swing knee and stance ankle (the paper adds the stance knee and

@@ -55,6 +55,13 @@ feedback:
     sigma0: 0.2
     resample_every: 2
     seed: 0
+  # The controller (ALGORITHMS.md §1): the law plus one step of sampled foresight,
+  # 8 candidates (σ 0.1 rad) scored over the fragment and 3 more, a touch of the box
+  # by anything but the hands counting as a fall. On 80 noisy starts (seed 7,
+  # scripts/feedback/clearing_foresight_sweep.py): 72/80 against 51/80 for the law
+  # alone, at 29 simulations a step. Wider σ (0.15, 0.2), 16 candidates, a longer
+  # look-ahead (4, 6) or an accept check do no better; 32 candidates at σ 0.15 over
+  # 4 fragments reach 76/80, at 134 simulations a step (half real time).
   foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}
 # Parameterization (terrain-runner parameterize vault): a family over box
 # height h (§4.2), z_h = (â_h at 3 knots, one a phase, on the vault's action

@@ -317,10 +317,10 @@ class HeightFamily:
     def course_at(self, h: float):
         """The skill's course with its obstacle at height ``h``."""
         o = self.course.obstacles[0]
-        c = dataclasses.replace(self.course, obstacles=(dataclasses.replace(o, height=h),))
-        if self.rules.starts_on_obstacle:  # the ledge is the start platform
-            c = dataclasses.replace(c, start_height=h)
-        return c
+        changes: dict = {"obstacles": (dataclasses.replace(o, height=h),)}
+        if self.rules.starts_on_obstacle:  # the ledge is the start platform: both move at once
+            changes["start_height"] = h
+        return dataclasses.replace(self.course, **changes)
 
     def model_at(self, h: float):
         from terrain_runner.world.build import compile_scene
