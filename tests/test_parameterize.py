@@ -137,6 +137,62 @@ def test_failures_halve_the_step_then_stop_the_direction(tmp_path):
     assert failed == pytest.approx([0.45, 0.425, 0.4125])
 
 
+def test_validation_under_the_controller_judges_samples_as_the_skill_runs(tmp_path):
+    """With validate_under_controller a sample counts when the law under foresight does
+    the task, though the CMA search still scores by the law alone."""
+    from terrain_runner.feedback.foresight import ForesightConfig
+
+    class Setup:
+        def __init__(self, fcfg):
+            self.fcfg = fcfg
+
+        def foresight_config(self):
+            return self.fcfg
+
+    class Stats:
+        sim_steps = 7
+
+    class Helped(_Toy):
+        """The law alone fails above 0.4; the controller holds there too."""
+
+        def __init__(self, cfg, fcfg):
+            super().__init__(cfg)
+            self.setup, self.under = Setup(fcfg), []
+
+        def simulate(self, theta, Z, starts):
+            r = super().simulate(theta, Z, starts)
+            if theta > 0.4:
+                r["ok"] = np.zeros_like(r["ok"])
+            return r
+
+        def run_foresight(self, h, z, starts, foresight):
+            self.under.append((h, foresight))
+            err = np.abs(np.asarray(z)[None] + starts - self.truth(h)).max(-1)
+            return err < 0.1, Stats()
+
+    fcfg = ForesightConfig(samples=4)
+    law = continue_family(Helped(_toy_cfg(), fcfg), "predictor-corrector", tmp_path / "a.json")
+    assert max(s.theta for s in law.solved) == pytest.approx(0.4)
+    fam = Helped(_toy_cfg(validate_under_controller=True), fcfg)
+    ctl = continue_family(fam, "predictor-corrector", tmp_path / "b.json")
+    assert max(s.theta for s in ctl.solved) == pytest.approx(0.5)
+    assert fam.under and all(f is fcfg for _, f in fam.under)
+    # a walk judged by the law alone goes on under the controller: its samples stay
+    more = continue_family(
+        Helped(_toy_cfg(validate_under_controller=True), fcfg),
+        "predictor-corrector",
+        tmp_path / "a.json",
+        extend=True,
+    )
+    n = len(law.samples)
+    assert [x.theta for x in more.samples[:n]] == [x.theta for x in law.samples]
+    assert max(x.theta for x in more.solved) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="feedback.foresight"):
+        continue_family(
+            Helped(_toy_cfg(validate_under_controller=True), None), "naive", tmp_path / "c.json"
+        )
+
+
 def test_family_config_checks_its_settings():
     with pytest.raises(ValueError, match="explore"):
         FamilyConfig(range=(0.1, 0.7), explore=(0.2, 0.7))
@@ -227,6 +283,7 @@ def test_play_obstacle_height_runs_the_family_beside_the_base(tmp_path):
     assert main(args) == 0
     r = json.loads(out.read_text())
     assert r["family_success"] == r["base_success"] is True
+    assert r["controller"]["foresight"] == f.setup.foresight_config().to_dict()  # as it runs
     assert r["z"]["alpha"] == 1.0 and r["u_h_m"] == pytest.approx(f.start_u0)
     assert main(args[:-2] + ["--obstacle-height", "5"]) == 2  # outside the explore range
 

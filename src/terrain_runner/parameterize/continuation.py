@@ -17,6 +17,12 @@ validated z reached ``cfg.accept``. After a failed sample the step is halved
 and the walk tries again nearer (at most ``MAX_HALVINGS`` times in a row, then
 that direction ends); after a solved one it grows back.
 
+With ``validate_under_controller`` a sample's validation runs the member as
+the skill runs it, its law under the recipe's foresight; the search still
+scores candidates by the law alone (cheap). A walk judged by the law alone may
+go on that way (``--extend``): how samples are judged is not part of the
+settings its checkpoint must match.
+
 The walk is resumable: after every sample the samples so far are written to a
 JSON checkpoint (plain numbers), and a rerun goes on from there.
 """
@@ -109,6 +115,15 @@ def rbf_model(thetas: np.ndarray, Z: np.ndarray, scale: float):
     return lambda t: f(np.atleast_1d(np.asarray(t, float)).reshape(-1, 1) / scale)
 
 
+def _walk_config(cfg) -> dict:
+    """The settings a checkpointed walk must share to go on. How a new sample is judged
+    (``validate_under_controller``) is not among them: a walk judged by the law alone
+    may go on (``--extend``) with its new samples judged under the controller."""
+    d = cfg.to_dict()
+    d.pop("validate_under_controller", None)
+    return d
+
+
 def _save(path: Path, walk: Walk, meta: dict) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps({"meta": meta, "walk": walk.to_dict()}, indent=1) + "\n")
@@ -152,7 +167,12 @@ def load_walk(path: Path, meta: dict) -> Walk | None:
     if not path.is_file():
         return None
     d = json.loads(path.read_text())
-    if d.get("meta") != meta:
+    saved = dict(d.get("meta") or {})
+    if isinstance(saved.get("config"), dict):  # compared as _walk_config has them
+        saved["config"] = {
+            k: v for k, v in saved["config"].items() if k != "validate_under_controller"
+        }
+    if saved != meta:
         return None
     return Walk.from_dict(d["walk"])
 
@@ -217,7 +237,7 @@ def continue_family(
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     cfg = family.cfg
-    meta = {"method": method, "config": cfg.to_dict(), "theta0": family.h0, "dim": family.dim}
+    meta = {"method": method, "config": _walk_config(cfg), "theta0": family.h0, "dim": family.dim}
     walk = load_walk(checkpoint, meta) or Walk(method)
     if extend and walk.samples and walk.samples[0].solved:
         walk.finished_dirs, walk.steps = [], {}
@@ -226,8 +246,14 @@ def continue_family(
         _save(checkpoint, walk, meta)
     val_rng = np.random.default_rng([cfg.seed, 1])
     val_starts = family.noisy_starts(cfg.validation_trials, val_rng)
+    fcfg = family.setup.foresight_config() if cfg.validate_under_controller else None
+    if cfg.validate_under_controller and fcfg is None:
+        raise ValueError("validate_under_controller needs the recipe's feedback.foresight")
 
     def validate(theta: float, z: np.ndarray) -> tuple[float, int]:
+        if fcfg is not None:  # the sample as the skill runs it: its law under foresight
+            ok, st = family.run_foresight(theta, z, val_starts, fcfg)
+            return float(ok.mean()), st.sim_steps
         r = family.simulate(theta, z[None], val_starts)
         return float(r["ok"].mean()), r["sim_steps"]
 
@@ -324,7 +350,7 @@ def refine_family(family, checkpoint: Path, *, target: float = 0.95, progress=No
     The refined walk is saved to the same checkpoint.
     """
     cfg = family.cfg
-    meta = {"method": "predictor-corrector", "config": cfg.to_dict(), "theta0": family.h0}
+    meta = {"method": "predictor-corrector", "config": _walk_config(cfg), "theta0": family.h0}
     meta["dim"] = family.dim
     walk = load_walk(checkpoint, meta)
     if walk is None:

@@ -78,6 +78,10 @@ class FamilyConfig:
       target: validation success that ends a search (and that a prediction
         must reach to be accepted without a search).
       accept: validation success a sample needs to count as solved.
+      validate_under_controller: judge each sample's validation under the
+        recipe's ``feedback.foresight`` (the law plus sampled foresight, as the
+        harness and the grid run it) instead of the law alone; the CMA search
+        still scores candidates by the law alone, which is cheap.
       seed: seeds the noise and CMA.
     """
 
@@ -94,6 +98,7 @@ class FamilyConfig:
     check_every: int = 5
     target: float = 0.9
     accept: float = 0.9
+    validate_under_controller: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -112,6 +117,8 @@ class FamilyConfig:
         d = dataclasses.asdict(self)
         d["range"], d["explore"] = list(self.range), list(self.explore)
         d["extra_actions"] = list(self.extra_actions)
+        if not self.validate_under_controller:  # the default: walks recorded before it match
+            del d["validate_under_controller"]
         return d
 
     @classmethod

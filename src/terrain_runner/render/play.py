@@ -496,17 +496,20 @@ def run_family(args: argparse.Namespace) -> int:
     start = family.ref.start_state[None]
     if args.noise_seed is not None:
         start = family.noisy_starts(1, np.random.default_rng(args.noise_seed))
+    fcfg = family.setup.foresight_config()  # the skill's controller: its law under foresight
     runs = {}
     for name, zz in (("family", z), ("base", family.zero())):
-        ok, ep = family.episode(h, zz, start)
+        if fcfg is not None:
+            ok, st = family.run_foresight(h, zz, start, fcfg)
+            qpos, fall = st.qpos, st.fall_step[0]
+        else:
+            ok, ep = family.episode(h, zz, start)
+            qpos, fall = ep.steps["qpos"], ep.fall_step[0]
         q = np.concatenate(
-            [
-                family.starts_for(h, zz[None], start)[:, None, 1 : 1 + family.base_model.nq],
-                ep.steps["qpos"],
-            ],
+            [family.starts_for(h, zz[None], start)[:, None, 1 : 1 + family.base_model.nq], qpos],
             axis=1,
         )[0]
-        runs[name] = (bool(ok[0]), _held(q), ep.fall_step[0])
+        runs[name] = (bool(ok[0]), _held(q), fall)
     dt = family.ref.dt
     n = max(len(r[1]) for r in runs.values())
     pad = {
@@ -534,6 +537,7 @@ def run_family(args: argparse.Namespace) -> int:
             "obstacle_height_m": h,
             "family_success": runs["family"][0],
             "base_success": runs["base"][0],
+            "controller": {"foresight": None if fcfg is None else fcfg.to_dict()},
             "z": {k: float(x) for k, x in zip(family.names, z, strict=True)},
             "u_h_m": u,
             "v_h_mps": v,
