@@ -152,7 +152,24 @@ def plot_coverage(path, metrics: dict, walk_samples: list[dict]) -> None:
         key=lambda p: p["h"],
     )
     h = [p["h"] for p in pts]
-    ax.plot(h, [100 * p["success"] for p in pts], "-", color="0.4", zorder=1)
+    under = metrics.get("controller", {}).get("foresight") is not None
+    ax.plot(
+        h,
+        [100 * p["success"] for p in pts],
+        "-",
+        color="0.4",
+        zorder=1,
+        label="law + foresight" if under else "law",
+    )
+    if under and all("success_law_only" in p for p in pts):
+        ax.plot(
+            h,
+            [100 * p["success_law_only"] for p in pts],
+            ":",
+            color="0.55",
+            zorder=1,
+            label="law alone",
+        )
     for p in pts:
         ax.scatter(
             p["h"],
