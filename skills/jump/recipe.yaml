@@ -55,7 +55,11 @@ feedback:
 # stance knee, swing knee and stance ankle (the paper adds the stance knee and
 # shoulder for high vaults, §4.2.1): without them continuation reached
 # 0.47 m (h ≥ 0.485 failed at 89 %, 67 % after 40 CMA generations).
+# Samples from 0.55 m up were judged as the skill runs, the law under the
+# foresight above (validate_under_controller; the walk to 0.5475 m was judged by
+# the law alone, then went on with terrain-runner parameterize jump --extend).
 parameterize:
   extra_actions: [stance_knee, swing_knee, stance_ankle]
   popsize: 14
   max_generations: 50
+  validate_under_controller: true
