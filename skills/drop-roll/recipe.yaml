@@ -75,8 +75,17 @@ feedback:
 # Parameterization (terrain-runner parameterize drop-roll): a family over drop
 # height h (§4.2), z_h = (â_h at 3 knots plus stance and swing knee offsets,
 # β, Δu, Δv; no α, as in the paper).
+# Samples are judged as the skill runs: the law under the foresight above
+# (validate_under_controller), on 40 noisy starts; the CMA search scores by the
+# law alone. Under foresight the 0.9 m law alone does 100 / 80 / 55 / 15 % of 20
+# starts at 0.9 / 1.2 / 1.5 / 1.8 m (scripts/parameterize/base_foresight_heights.py).
+# Steps of 0.1 m, explored over 0.8-2.2 m.
 parameterize:
   knots: 3
   extra_actions: [stance_knee, swing_knee]
   popsize: 14
-  max_generations: 100
+  step: 0.1
+  explore: [0.8, 2.2]
+  validation_trials: 40
+  max_generations: 25
+  validate_under_controller: true
