@@ -155,6 +155,17 @@ def test_bad_foresight_settings_are_one_line_errors(tmp_path, capsys):
     assert "recipe.yaml" in err and "samplez" in err and len(err.splitlines()) == 1
 
 
+def test_foresight_setting_specs_parse_or_say_what_was_expected():
+    from terrain_runner.feedback.foresight import ForesightConfig
+
+    cfg = ForesightConfig.from_spec("8,0.1,3,2.0")
+    assert (cfg.samples, cfg.sigma, cfg.lookahead, cfg.accept) == (8, 0.1, 3, 2.0)
+    assert ForesightConfig.from_spec("4,0.2,2,none").accept is None
+    for bad in ("8,0.1,3", "8,x,3,none", "0,0.1,3,none"):
+        with pytest.raises(ValueError, match="N,SIGMA,LOOKAHEAD,ACCEPT"):
+            ForesightConfig.from_spec(bad)
+
+
 def test_guided_cli_learns_resumes_and_the_harness_reports_the_controller(tmp_path):
     from terrain_runner.cli import main
 

@@ -41,13 +41,7 @@ def show(name: str, ok, crit, extra: str = "") -> None:
 ep = loop.simulate(starts, K, M=[m[None] for m in law.M], a_hat=law.a_hat[None], record_steps=True)
 show("law alone", *task.check(ep))
 for spec in sys.argv[4:]:
-    n, sigma, lookahead, accept = spec.split(",")
-    cfg = ForesightConfig(
-        samples=int(n),
-        sigma=float(sigma),
-        lookahead=int(lookahead),
-        accept=None if accept == "none" else float(accept),
-    )
+    cfg = ForesightConfig.from_spec(spec)
     st = ForesightController(loop, law, cfg).run(starts, K, record_steps=True)
     ok, crit = task.check(st.episode())
     sim_s = wall_s = 0.0

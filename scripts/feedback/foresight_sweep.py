@@ -26,13 +26,7 @@ law = FeedbackPolicy.load(sys.argv[1], setup.structure)
 trials, cycles, seed = int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 starts = _noisy_starts(model, ref, trials, np.random.default_rng(seed), 1.0)
 for spec in sys.argv[5:]:
-    n, sigma, lookahead, accept = spec.split(",")
-    cfg = ForesightConfig(
-        samples=int(n),
-        sigma=float(sigma),
-        lookahead=int(lookahead),
-        accept=None if accept == "none" else float(accept),
-    )
+    cfg = ForesightConfig.from_spec(spec)
     t = time.time()
     st = ForesightController(loop, law, cfg).run(starts, cycles * ref.K)
     cy = st.survival_steps() / (ref.K * ref.F)

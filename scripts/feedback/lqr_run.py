@@ -167,6 +167,7 @@ for it in range(iters):
     datas.append(d)
     A, B = fit(datas, 1e-2)
     Ks = lqr(A, B, q, rr)
+
     def policy(x, j, Ks=Ks):
         return -(x @ Ks[j][:, :-1].T + Ks[j][:, -1])
 

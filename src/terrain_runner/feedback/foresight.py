@@ -66,6 +66,25 @@ class ForesightConfig:
         return dataclasses.asdict(self)
 
     @classmethod
+    def from_spec(cls, spec: str) -> ForesightConfig:
+        """A setting written ``N,SIGMA,LOOKAHEAD,ACCEPT`` (ACCEPT a cost or ``none``), as the
+        measurement scripts take them on the command line."""
+        try:
+            n, sigma, lookahead, accept = spec.split(",")
+            return cls.from_dict(
+                {
+                    "samples": int(n),
+                    "sigma": float(sigma),
+                    "lookahead": int(lookahead),
+                    "accept": None if accept == "none" else float(accept),
+                }
+            )
+        except ValueError as e:
+            raise ValueError(
+                f"foresight setting {spec!r}: expected N,SIGMA,LOOKAHEAD,ACCEPT ({e})"
+            ) from None
+
+    @classmethod
     def from_dict(cls, d: dict | None) -> ForesightConfig:
         d = dict(d or {})
         unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
