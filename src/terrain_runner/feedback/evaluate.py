@@ -193,17 +193,8 @@ def feedback_metrics(
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = make_loop(skill, model, ref, setup)
     cycle_steps = ref.K * ref.F
-    if ref.cyclic:
-        G, window, task = RUN_CYCLES * ref.K, (cycle_steps, 4 * cycle_steps), None
-    else:
-        from terrain_runner.feedback.clearing import ClearingTask
-
-        G, window, task = ref.K, (0, cycle_steps - Push.steps), ClearingTask(skill, loop)
-
-    def simulate(starts, M, a_hat, push=None):
-        """The episode and each trial's success."""
-        ep = loop.simulate(starts, G, M=M, a_hat=a_hat, push=push, record_steps=task is not None)
-        return ep, (ep.survived if task is None else task.check(ep)[0])
+    G, window, task = _harness_task(skill, loop)
+    simulate = _law_runner(loop, G, task)
 
     rng = np.random.default_rng(seed)
     noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
@@ -221,8 +212,7 @@ def feedback_metrics(
         out["cycles_goal"] = RUN_CYCLES
     t0 = time.process_time()
     for mode, M, a_hat in _modes(policy):
-        ep, ok = simulate(noisy, M, a_hat)
-        res = _noise_result(ep, ok, task, cycle_steps)
+        res = _noise_result(*simulate(noisy, M, a_hat), cycle_steps)
         if progress:
             progress(f"{mode}: start noise {res['start_noise_success']:.1%}")
         rates = []
@@ -236,14 +226,43 @@ def feedback_metrics(
     return _interface(out)
 
 
-def _noise_result(ep, ok, task, cycle_steps: int) -> dict:
+def _harness_task(skill: str, loop):
+    """``(fragments, push window (steps), task check)`` of the harness: the run for
+    ``RUN_CYCLES`` cycles, pushed in cycles 2-4, judged by survival (no task check); a
+    clearing skill over its clip, pushed at any time that ends within it, judged by its
+    :class:`~terrain_runner.feedback.clearing.ClearingTask`."""
+    ref = loop.ref
+    cycle_steps = ref.K * ref.F
+    if ref.cyclic:
+        return RUN_CYCLES * ref.K, (cycle_steps, 4 * cycle_steps), None
+    from terrain_runner.feedback.clearing import ClearingTask
+
+    return ref.K, (0, cycle_steps - Push.steps), ClearingTask(skill, loop)
+
+
+def _law_runner(loop, G: int, task):
+    """A function ``(starts, M, a_hat, push=None) -> (episode, success, criteria)`` running
+    a law (or the open loop, with ``M = None``) for ``G`` fragments; criteria is None for
+    the run."""
+
+    def run(starts, M, a_hat, push=None):
+        ep = loop.simulate(starts, G, M=M, a_hat=a_hat, push=push, record_steps=task is not None)
+        if task is None:
+            return ep, ep.survived, None
+        ok, crit = task.check(ep)
+        return ep, ok, crit
+
+    return run
+
+
+def _noise_result(ep, ok, crit, cycle_steps: int) -> dict:
     """A law's noisy-start result: its success and, for the run, median cycles run, or,
     for a clearing skill, each task criterion's rate."""
     res = {"start_noise_success": float(ok.mean())}
-    if task is None:
+    if crit is None:
         res["start_noise_median_cycles"] = float(np.median(ep.survival_steps() / cycle_steps))
     else:
-        res["criteria"] = {k: float(np.mean(v)) for k, v in task.check(ep)[1].items()}
+        res["criteria"] = {k: float(np.mean(v)) for k, v in crit.items()}
     return res
 
 
@@ -264,12 +283,7 @@ def _foresight_metrics(
     fcfg = setup.foresight_config()
     loop = make_loop(skill, model, ref, setup)
     cycle_steps = ref.K * ref.F
-    if ref.cyclic:
-        G, window, task = RUN_CYCLES * ref.K, (cycle_steps, 4 * cycle_steps), None
-    else:
-        from terrain_runner.feedback.clearing import ClearingTask
-
-        G, window, task = ref.K, (0, cycle_steps - Push.steps), ClearingTask(skill, loop)
+    G, window, task = _harness_task(skill, loop)
     rng = np.random.default_rng(seed)
     noisy = _noisy_starts(model, ref, trials, rng, noise_scale)
     pt = trials if push_trials is None else push_trials
@@ -292,14 +306,10 @@ def _foresight_metrics(
         progress(f"real-time factor on one core: {out['realtime_factor_1core']:.2f}")
     t0 = time.process_time()
 
-    def law_success(starts, MM, aa, push=None):
-        ep = loop.simulate(starts, G, M=MM, a_hat=aa, push=push, record_steps=task is not None)
-        return ep, (ep.survived if task is None else task.check(ep)[0])
-
+    law_success = _law_runner(loop, G, task)
     M, a_hat = [Mk[None] for Mk in policy.M], policy.a_hat[None]
     for mode, MM, aa in (("open_loop", None, None), ("law_only", M, a_hat)):
-        ep, ok = law_success(noisy, MM, aa)
-        res = _noise_result(ep, ok, task, cycle_steps)
+        res = _noise_result(*law_success(noisy, MM, aa), cycle_steps)
         rates = [float(law_success(clean, MM, aa, pushes[f])[1].mean()) for f in PUSH_FORCES]
         _push_summary(res, rates)
         out[mode] = res

@@ -117,8 +117,6 @@ class FamilyConfig:
         d = dataclasses.asdict(self)
         d["range"], d["explore"] = list(self.range), list(self.explore)
         d["extra_actions"] = list(self.extra_actions)
-        if not self.validate_under_controller:  # the default: walks recorded before it match
-            del d["validate_under_controller"]
         return d
 
     @classmethod
