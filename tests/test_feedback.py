@@ -455,3 +455,17 @@ def test_distill_resumes_its_labels_and_more_rounds_equal_a_fresh_run(tmp_path):
     # other label settings: the checkpoint is not theirs, so it is not resumed
     _, s3 = distill(loop, ref.start_state, dataclasses.replace(two, samples=5), checkpoint=ck)
     assert s3["resumed_rounds"] is None
+
+
+def test_sensing_from_a_raised_level_equals_the_same_pose_at_ground(model, run_setup):
+    """A state lifted by h senses as the unlifted one when its level is h (composition
+    runs skills on raised ground), and the lifted state without the level does not."""
+    ref, loop = run_setup
+    s = ref.states[3][None].copy()
+    lifted = s.copy()
+    lifted[0, 1 + 2] += 0.7  # the state is [time, qpos...]: qpos z of the free root
+    st = np.array([ref.stance[3]])
+    a, b, c = loop.sense(s, st), loop.sense(lifted, st, None, 0.7), loop.sense(lifted, st)
+    for name in ("root_height", "com", "feet", "hands", "head", "d_stance", "root_orient"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-9, err_msg=name)
+    assert c.root_height[0] == pytest.approx(a.root_height[0] + 0.7)

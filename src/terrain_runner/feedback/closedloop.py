@@ -240,6 +240,10 @@ class ClosedLoop:
         #: How fast the desired direction of travel turns (rad per fragment):
         #: a turning run (§4.1) senses in a frame that turns at this rate.
         self.heading_rate = 0.0
+        #: The ground level (m) under the skill where its own world had z = 0: the
+        #: policy senses heights from it and the fall height counts from it, so
+        #: a skill runs the same on a course's raised ground (§5, composition).
+        self.level = 0.0
         s_ref = self.sense(ref.states[idx], st, self.frame_heading)
         self._s_ref = [sensor_vector(s_ref, parts, st) for parts in structure.sensors]
         if ref.cyclic:
@@ -352,7 +356,7 @@ class ClosedLoop:
             jr = (j0 + j) % n_ref if ref.cyclic else min(j0 + j, n_ref)
             stance = np.full(len(ids), ref.stance[k])
             turned = self.heading_rate * (start_fragment + j / per_frag)
-            sens = self.sense(state[ids], stance, frame[ids] + turned)
+            sens = self.sense(state[ids], stance, frame[ids] + turned, self.level)
             if o == 0:
                 _, qpos, _ = split_state(m, state[ids])
                 boundary[ids, g] = qpos[:, 0:3]
@@ -423,7 +427,7 @@ class ClosedLoop:
                 steps_rec["contacts"][ids, sl] = con
                 steps_rec["sites"][ids, sl] = res.sites
                 steps_rec["sensordata"][ids, sl] = res.sensordata
-            low = res.qpos[:, :, 2] < self.fall_height
+            low = res.qpos[:, :, 2] < self.fall_height + self.level
             bad = con[:, :, self._bad].any(axis=2) | low
             bad[res.failed] = True
             fell = bad.any(axis=1)

@@ -86,7 +86,7 @@ def deviations(loop: ClosedLoop, states: np.ndarray, k: int) -> np.ndarray:
     ref, s = loop.ref, loop.structure
     kk = k % ref.K
     stance = np.full(len(states), ref.stance[kk])
-    sens = loop.sense(states, stance, loop.frame_at(k))
+    sens = loop.sense(states, stance, loop.frame_at(k), loop.level)
     parts = s.sensors[0]
     jr = kk * (ref.F // loop.control_steps)
     x = (sensor_vector(sens, parts, stance) - loop._s_ref[0][jr]) / scale_vector(parts)

@@ -114,11 +114,16 @@ class StateSensor:
         self._com = model.sensor("com").adr[0]
         self._comv = model.sensor("com_vel").adr[0]
 
-    def __call__(self, states: np.ndarray, stance: np.ndarray, frame_heading=None) -> Sensors:
+    def __call__(
+        self, states: np.ndarray, stance: np.ndarray, frame_heading=None, level: float = 0.0
+    ) -> Sensors:
         """Sensors of ``(n, nstate)`` states with the given ``(n,)`` stance sides.
 
         ``frame_heading`` (rad, scalar or ``(n,)``): the sensing frame's heading,
         the root's own yaw if None (:func:`~terrain_runner.sim.features.compute_sensors`).
+        ``level`` (m): the ground level the heights are measured from, where the
+        skill's own world had its floor (a run on a raised platform, a jump
+        from it): the root, the CoM and the sites are lowered by it.
         """
         m, d = self.model, self.data
         states = np.atleast_2d(states)
@@ -136,6 +141,10 @@ class StateSensor:
             com[i] = d.sensordata[self._com : self._com + 3]
             comv[i] = d.sensordata[self._comv : self._comv + 3]
             sites[i] = d.site_xpos[self._sites]
+        if level:
+            qpos[:, 2] -= level
+            com[:, 2] -= level
+            sites[:, :, 2] -= level
         site_map = {name: sites[:, k] for k, name in enumerate(SENSOR_SITES)}
         return compute_sensors(
             qpos, qvel, com, comv, site_map, stance=np.asarray(stance), frame_heading=frame_heading

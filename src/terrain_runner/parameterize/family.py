@@ -214,6 +214,9 @@ class HeightFamily:
     folder: Path
     cfg: FamilyConfig
     nthread: int | None = None
+    #: An ``MjModel`` to run every member on instead of its own course (a course the
+    #: runner crosses, :mod:`terrain_runner.compose`); None: :meth:`model_at`'s.
+    scene: object = None
     _variants: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -330,6 +333,8 @@ class HeightFamily:
     def model_at(self, h: float):
         from terrain_runner.world.build import compile_scene
 
+        if self.scene is not None:
+            return self.scene
         return compile_scene(self.course_at(h))
 
     def variant(self, h: float, F_new: int) -> _Variant:

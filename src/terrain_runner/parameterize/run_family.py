@@ -213,10 +213,16 @@ class Member:
 class RunFamily:
     """The run controller, varied over (ϕ, v) (see the module docstring)."""
 
-    def __init__(self, folder: Path, cfg: RunFamilyConfig, *, nthread: int | None = None):
+    def __init__(
+        self, folder: Path, cfg: RunFamilyConfig, *, nthread: int | None = None, scene=None
+    ):
+        """``scene``: an ``MjModel`` to run on instead of the skill's own course (a course
+        the runner crosses, :mod:`terrain_runner.compose`); the same character."""
         self.folder = Path(folder)
         self.cfg = cfg
         skill, _track, model, ref, setup = load_setup(self.folder)
+        if scene is not None:
+            model = scene
         if not ref.cyclic:
             raise ValueError(f"{self.folder}: a run family needs the cyclic run skill")
         self.skill, self.model, self.ref, self.setup = skill, model, ref, setup

@@ -74,7 +74,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
-def load_family(folder: Path, *, nthread: int | None = None):
+def load_family(folder: Path, *, nthread: int | None = None, scene=None):
     """The skill's :class:`HeightFamily` with the recipe's ``parameterize:`` settings."""
     from terrain_runner.feedback.setup import require_policy
     from terrain_runner.parameterize.family import FamilyConfig, HeightFamily
@@ -91,12 +91,12 @@ def load_family(folder: Path, *, nthread: int | None = None):
             cfg = RunFamilyConfig.from_dict(recipe.parameterize)
         except (TypeError, ValueError) as e:
             raise InputError(recipe_path, f"parameterize: {e}") from None
-        return RunFamily(folder, cfg, nthread=nthread)
+        return RunFamily(folder, cfg, nthread=nthread, scene=scene)
     try:
         cfg = FamilyConfig.for_skill(recipe.skill, recipe.parameterize)
     except (TypeError, ValueError) as e:
         raise InputError(recipe_path, f"parameterize: {e}") from None
-    return HeightFamily(folder, cfg, nthread=nthread)
+    return HeightFamily(folder, cfg, nthread=nthread, scene=scene)
 
 
 def family_model(folder: Path, dim: int | None = None):
