@@ -17,6 +17,10 @@ from terrain_runner.errors import TerrainRunnerError
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "run": (
+        "terrain_runner.compose.cli",
+        "cross a parkour course in physics (run, jump, vault, drop-roll): an mp4 and a report",
+    ),
     "demo": (
         "terrain_runner.render.demo",
         "what works: the jump, vault and drop-roll under their feedback, to an mp4 and a report",

@@ -41,6 +41,7 @@ from terrain_runner.render.video import (
     TrackingCamera,
     VideoWriter,
     compose_strip,
+    label,
     strip_indices,
     write_png,
 )
@@ -204,27 +205,6 @@ class FramingCamera(TrackingCamera):
         return super().update(self._mix(target), dt)
 
 
-def _label(image: np.ndarray, text: str, *, scale: float = 1.0) -> np.ndarray:
-    """``image`` with ``text`` in its top-left corner (unchanged if Pillow cannot draw)."""
-    try:
-        from PIL import Image, ImageDraw, ImageFont
-    except ImportError:
-        return image
-    h = image.shape[0]
-    size = max(8, int(round(h * 0.06 * scale)))
-    try:
-        font = ImageFont.load_default(size=size)
-    except TypeError:  # Pillow < 10.1
-        font = ImageFont.load_default()
-    im = Image.fromarray(image)
-    draw = ImageDraw.Draw(im)
-    pad = max(2, size // 3)
-    x0, y0, x1, y1 = draw.textbbox((pad, pad), text, font=font)
-    draw.rectangle((x0 - pad, y0 - pad, x1 + pad, y1 + pad), fill=(255, 255, 255))
-    draw.text((pad, pad), text, fill=(20, 20, 20), font=font)
-    return np.asarray(im)
-
-
 def skill_title(r: SkillRun) -> str:
     return f"{r.skill}, {r.obstacle_height_m:g} m {OBSTACLE_NAME[r.skill]}: {verdict(r)}"
 
@@ -271,11 +251,11 @@ def render_skill(
             if i in keep:
                 tiles.append(frame)
             if video is not None:
-                video.append(_label(frame, title))
+                video.append(label(frame, title))
             n += 1
         for _ in range(hold_frames):
             if video is not None:
-                video.append(_label(rend.render(qpos[-1], dt=dt), title))
+                video.append(label(rend.render(qpos[-1], dt=dt), title))
             n += 1
     return n, tiles
 
@@ -283,7 +263,7 @@ def render_skill(
 def compose_rows(rows: list[list[np.ndarray]], titles: list[str], *, crop: float) -> np.ndarray:
     """One labelled strip row per skill, stacked (rows padded to one width)."""
     strips = [
-        _label(compose_strip(t, crop=crop), s, scale=1.2) for t, s in zip(rows, titles, strict=True)
+        label(compose_strip(t, crop=crop), s, scale=1.2) for t, s in zip(rows, titles, strict=True)
     ]
     w = max(s.shape[1] for s in strips)
     gap = 4

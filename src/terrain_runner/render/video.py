@@ -643,3 +643,24 @@ def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
     import imageio.v2 as imageio
 
     imageio.imwrite(os.fspath(path), np.asarray(image, np.uint8), format="png")
+
+
+def label(image: np.ndarray, text: str, *, scale: float = 1.0) -> np.ndarray:
+    """``image`` with ``text`` in its top-left corner (unchanged if Pillow cannot draw)."""
+    try:
+        from PIL import Image, ImageDraw, ImageFont
+    except ImportError:
+        return image
+    h = image.shape[0]
+    size = max(8, int(round(h * 0.06 * scale)))
+    try:
+        font = ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1
+        font = ImageFont.load_default()
+    im = Image.fromarray(image)
+    draw = ImageDraw.Draw(im)
+    pad = max(2, size // 3)
+    x0, y0, x1, y1 = draw.textbbox((pad, pad), text, font=font)
+    draw.rectangle((x0 - pad, y0 - pad, x1 + pad, y1 + pad), fill=(255, 255, 255))
+    draw.text((pad, pad), text, fill=(20, 20, 20), font=font)
+    return np.asarray(im)

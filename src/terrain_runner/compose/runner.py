@@ -1,0 +1,393 @@
+"""The online runner (paper §5-§6): the character crosses a course in physics.
+
+The runner steps one course scene (:func:`~terrain_runner.world.build.compile_scene`,
+every obstacle in it) through the phases of :mod:`~terrain_runner.compose.machine`:
+
+- **run** steps: the run family's controller (its law under its foresight) at
+  θ = (ϕ, v), z from the family's Eq. 7 interpolant. At every step's start the
+  runner replans: the speeds of Eq. 15 (:func:`~terrain_runner.plan.speed.plan_speeds`)
+  from the stance foot's distance D to the next obstacle, the measured speed v_0
+  and the clearing member's (u_h, v_h); the turn ϕ from the direction tracker
+  (:func:`~terrain_runner.plan.direction.turn_for_step`). The step count n is
+  held to the parity that lands the maneuver's first stance on the right foot;
+- **transIn**: the last running step at the entry speed (v_in = v_h within the
+  run family's speeds);
+- **clear**: the clearing family's member at the obstacle's height (its law
+  under its recipe's foresight), from the state the run left, with its heights
+  counted from the obstacle's ground (:attr:`ClosedLoop.level`);
+- **transOut**: the run family again, from the run reference's fragment whose
+  state the clearing's end state matches best, up to the next step boundary.
+
+What is not built: the composition's own learned controllers (θ_in, M'_θin,
+M'_h, S_θout of §5.1-5.2, Eq. 14) and the reference blending of §5.3. Every
+phase here is a family the earlier stages learned, switched at a fragment
+boundary. The report says so, and what each switch gave.
+
+The character moves only by its own servos: every phase runs the same scene
+through :class:`~terrain_runner.feedback.closedloop.ClosedLoop`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from terrain_runner.compose.machine import FINAL, Phase, View, next_phase
+from terrain_runner.compose.report import CourseReport, ObstacleReport
+from terrain_runner.world.course import Course
+
+#: Speeds the runner asks of the run family are rounded to this (m/s): each
+#: distinct speed builds one time-scaled member (its reference and loop).
+SPEED_QUANTUM = 0.05
+#: Turns likewise (°).
+TURN_QUANTUM = 0.5
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """The runner's settings.
+
+    Attributes:
+      skills_dir: the folder holding the skill folders (run, jump, vault, drop-roll).
+      max_turn_deg: the largest turn per step the direction tracker asks for (°);
+        the run family holds ±2° from 2.5 to 4 m/s (its centres, family.npz).
+      lookahead_m: the direction tracker's look-ahead (m).
+      max_seconds: stop after this much simulated time (s); None: twice the time
+        of the course at the run family's slowest speed.
+      success_height_m: a cleared obstacle leaves the pelvis at least this high
+        above the ground under it.
+    """
+
+    skills_dir: Path = Path("skills")
+    max_turn_deg: float = 2.0
+    lookahead_m: float = 4.0
+    max_seconds: float | None = None
+    success_height_m: float = 0.6
+
+
+@dataclass
+class Crossing:
+    """One crossing: the report, every physics step's pose and the phase of each."""
+
+    report: CourseReport
+    dt: float
+    qpos: np.ndarray
+    phases: list[tuple[int, str]] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        return (len(self.qpos) - 1) * self.dt
+
+
+def _round(x: float, q: float) -> float:
+    return round(round(x / q) * q, 6)
+
+
+class ClearingSkill:
+    """One clearing skill's family on the course scene, and its held heights."""
+
+    def __init__(self, folder: Path, scene):
+        from terrain_runner.parameterize.continuation import rbf_model
+        from terrain_runner.parameterize.train import family_model, load_family
+        from terrain_runner.tracking import artifact
+
+        self.family = fam = load_family(folder, nthread=1, scene=scene)
+        t, Z, _ = family_model(folder, fam.dim)
+        self._model = rbf_model(t, Z, fam.cfg.step)
+        metrics = artifact.read_skill_json(folder)["stages"]["parameterize"].get("metrics", {})
+        reach = metrics.get("reach", {})
+        lo, hi = reach.get("lowest_ok_from_h0"), reach.get("highest_ok_from_h0")
+        #: the heights its family holds at >= its point success (from `evaluate --stage
+        #: parameterize`), or None where that measure holds none or was not made
+        self.held = None if lo is None or hi is None else (float(lo), float(hi))
+        self.foresight = fam.setup.foresight_config()
+        self.stance0 = int(fam.ref.stance[0])
+
+    def holds(self, h: float) -> bool:
+        return self.held is not None and self.held[0] - 1e-9 <= h <= self.held[1] + 1e-9
+
+    def z(self, h: float) -> np.ndarray:
+        return self.family.clip(self._model(h)[0])
+
+    def uv(self, h: float) -> tuple[float, float]:
+        """u_h and v_h (§4.2): the stance foot's distance to the obstacle and the speed."""
+        return self.family.uv(self.z(h))
+
+
+class CourseRunner:
+    """Crosses one course (see the module docstring)."""
+
+    def __init__(self, course: Course, cfg: RunnerConfig | None = None):
+        from terrain_runner.parameterize.continuation import plane_rbf
+        from terrain_runner.parameterize.train import family_model, load_family
+        from terrain_runner.plan.speed import StepLengthModel
+        from terrain_runner.world.build import compile_scene
+
+        self.course = course
+        self.cfg = cfg = cfg or RunnerConfig()
+        self.scene = compile_scene(course)
+        run_dir = Path(cfg.skills_dir) / "run"
+        self.run = run = load_family(run_dir, nthread=1, scene=self.scene)
+        th, Z, val = family_model(run_dir, run.dim)
+        self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
+        ok = val >= run.cfg.accept
+        #: the speeds the run family holds (its accepted centres), the planner's bounds
+        self.speed_bounds = (float(th[ok, 1].min()), float(th[ok, 1].max()))
+        self.step_model = StepLengthModel.from_skill(run_dir)
+        self.sensor = run.member(1.0, run.ref.F).loop.sense
+        self._skills: dict[str, ClearingSkill] = {}
+
+    def skill(self, name: str) -> ClearingSkill:
+        if name not in self._skills:
+            self._skills[name] = ClearingSkill(Path(self.cfg.skills_dir) / name, self.scene)
+        return self._skills[name]
+
+    # ---- levels and what the runner measures ---------------------------------
+    def clear_level(self, i: int) -> float:
+        """The ground the clearing skill's own world had at z = 0: the landing for a drop."""
+        ob = self.course.obstacles[i]
+        return self.course.landing_height(i) if ob.type == "ledge" else self.course.base_height(i)
+
+    def start_state(self) -> np.ndarray:
+        """The run reference's start, moved to x = 0 on the course's start ground."""
+        s = np.array(self.run.ref.start_state, float)
+        s[1] = 0.0
+        s[3] += self.course.ground_height(0.0)
+        return s
+
+    def stance_foot(self, state: np.ndarray, stance: int, heading: float, level: float):
+        """(x, y) of the stance ankle in the world, and the forward CoM speed (m/s)."""
+        sens = self.sensor(state[None], np.array([stance]), heading, level)
+        q = state[1:4]
+        c, s = math.cos(heading), math.sin(heading)
+        dx, dy = sens.com[0, 0] + sens.d_stance[0, 0], sens.com[0, 1] + sens.d_stance[0, 1]
+        return (q[0] + c * dx - s * dy, q[1] + s * dx + c * dy), float(sens.com_vel[0, 0])
+
+    # ---- the phases ------------------------------------------------------------
+    def _run_steps(self, state, g, theta, n_frag, level, heading):
+        """The run family at θ for ``n_frag`` fragments from global fragment ``g``."""
+        run = self.run
+        theta = (_round(theta[0], TURN_QUANTUM), _round(theta[1], SPEED_QUANTUM))
+        z = run.clip(self._run_model(np.array(theta))[0], theta)
+        ctl = run.controller(theta, z)
+        loop = ctl.loop
+        loop.level = level
+        loop.frame_heading = run._frame0 + heading - loop.heading_rate * g
+        st = ctl.run(state[None], n_frag, start_fragment=g, record_qpos=True)
+        return st, loop, theta
+
+    def _plan(self, foot, v0, g, i, heading):
+        """Eq. 15 at a step boundary: (speed plan, u_h, v_h) for obstacle ``i``."""
+        from terrain_runner.plan.speed import estimate_steps, plan_speeds
+
+        ob = self.course.obstacles[i]
+        sk = self.skill(ob.skill)
+        u_h, v_h = sk.uv(ob.height)
+        lo, hi = self.speed_bounds
+        v_in = min(max(v_h, lo), hi)
+        v0 = min(max(v0, lo), hi)
+        D = ob.x - foot[0]
+        half = self.run.K // 2
+        n0 = estimate_steps(D, u_h, v0, v_in, self.step_model)
+        best = None
+        for n in (n0 - 1, n0, n0 + 1, n0 + 2):
+            if n < 1 or int(self.run.ref.stance[(g + n * half) % self.run.K]) != sk.stance0:
+                continue  # the maneuver must start on its own stance foot
+            p = plan_speeds(
+                D, v0, u_h=u_h, v_in=v_in, model=self.step_model, n=n, bounds=self.speed_bounds
+            )
+            if best is None or p.cost < best.cost:
+                best = p
+        return best, u_h, v_h
+
+    # ---- the crossing ------------------------------------------------------------
+    def cross(self, progress=None) -> Crossing:
+        from terrain_runner.feedback.distill import deviations
+        from terrain_runner.plan.direction import ApproachLine, turn_for_step
+
+        t_wall = time.perf_counter()
+        course, run, cfg = self.course, self.run, self.cfg
+        K, half, dt = run.K, run.K // 2, float(run.ref.dt)
+        max_s = cfg.max_seconds or 2.0 * (course.length - 0.0) / self.speed_bounds[0]
+        obstacles = [
+            ObstacleReport(
+                index=i, type=ob.type, skill=ob.skill, x=ob.x, height=ob.height,
+                in_range=self.skill(ob.skill).holds(ob.height),
+            )  # fmt: skip
+            for i, ob in enumerate(course.obstacles)
+        ]
+        state = run.start_states(run.guess((0.0, run.c_v)), self.start_state()[None])[0]
+        q_all = [state[1 : 1 + self.scene.nq][None]]
+        phases: list[tuple[int, str]] = []
+        steps_log: list[dict] = []
+        g, heading, nxt = 0, 0.0, 0
+        level = course.ground_height(0.0)
+        v_meas = run.c_v
+        phase = Phase.RUN
+        plan_n = 0
+        fall = None
+        physics = 0
+        t_sim = 0.0
+        pending: ObstacleReport | None = None
+
+        def record(st, name):
+            nonlocal physics, t_sim
+            q = st.qpos[0]
+            ok = ~np.isnan(q).any(axis=1)
+            n = int(ok.sum())
+            phases.append((sum(len(x) for x in q_all) - 1, name))
+            q_all.append(q[ok])
+            physics += st.sim_steps
+            t_sim += n * dt
+            return n, st.fall_step[0] >= 0
+
+        while phase not in FINAL:
+            x0 = float(state[1])
+            ob = course.obstacles[nxt] if nxt < len(course.obstacles) else None
+            # ---- choose θ for a running step ----
+            if phase in (Phase.RUN, Phase.TRANS_IN):
+                stance = int(run.ref.stance[g % K])
+                foot, _ = self.stance_foot(state, stance, heading, level)
+                if ob is not None:
+                    plan, u_h, v_h = self._plan(foot, v_meas, g, nxt, heading)
+                    v_step = float(plan.speeds[0]) if plan is not None else v_meas
+                    line = ApproachLine((ob.x, ob.y), math.radians(ob.yaw))
+                else:
+                    plan, v_step = None, min(max(v_meas, self.speed_bounds[0]), self.speed_bounds[1])
+                    line = ApproachLine((0.0, 0.0), 0.0)
+                phi = turn_for_step(
+                    state[1:3], heading, line, max_turn=math.radians(cfg.max_turn_deg),
+                    lookahead=cfg.lookahead_m,
+                )  # fmt: skip
+                st, loop, theta = self._run_steps(
+                    state, g, (math.degrees(phi), v_step), half, level, heading
+                )
+                n, fell = record(st, phase.value)
+                heading += math.radians(theta[0])
+                steps_log.append({
+                    "phase": phase.value, "t_s": round(t_sim, 4), "x_m": round(x0, 3),
+                    "planned_steps": None if plan is None else plan.n,
+                    "speed_mps": theta[1], "turn_deg": theta[0],
+                })  # fmt: skip
+                g += half
+                if not fell:
+                    x1 = float(st.boundary_states[0, half, 1])
+                    v_meas = (x1 - x0) / (n * dt)
+                    state = st.boundary_states[0, half]
+            # ---- the maneuver ----
+            elif phase is Phase.CLEAR:
+                sk = self.skill(ob.skill)
+                z = sk.z(ob.height)
+                u_h, v_h = sk.uv(ob.height)
+                foot, v_now = self.stance_foot(state, sk.stance0, heading, level)
+                pending = obstacles[nxt]
+                pending.planned_takeoff_distance, pending.planned_takeoff_speed = u_h, v_h
+                pending.actual_takeoff_distance = ob.x - foot[0]
+                pending.actual_takeoff_speed = v_now
+                ctl, _ = sk.family.controller(ob.height, z, sk.foresight)
+                ctl.loop.level = self.clear_level(nxt)
+                st = ctl.run(state[None], ctl.loop.ref.K, record_qpos=True)
+                n, fell = record(st, f"clear {ob.skill}")
+                steps_log.append({
+                    "phase": "clear", "t_s": round(t_sim, 4), "x_m": round(x0, 3),
+                    "skill": ob.skill, "height_m": ob.height,
+                })  # fmt: skip
+                if not fell:
+                    state = st.end_state if st.end_state is not None else st.boundary_states[0, -1]
+                level = course.landing_height(nxt)
+            # ---- back to the run ----
+            else:  # TRANS_OUT
+                loop = run.member(1.0, run.ref.F).loop
+                loop.level, loop.frame_heading = level, run._frame0 + heading
+                d = np.linalg.norm(
+                    np.concatenate([deviations(loop, state[None], k) for k in range(K)]), axis=1
+                )
+                k = int(np.argmin(d))
+                g = g + ((k - g) % K)  # the global fragment at that run phase
+                n_frag = half - (k % half)
+                st, loop, theta = self._run_steps(
+                    state, g, (0.0, min(max(v_meas, self.speed_bounds[0]), self.speed_bounds[1])),
+                    n_frag, level, heading,
+                )  # fmt: skip
+                n, fell = record(st, "transOut")
+                steps_log.append({
+                    "phase": "transOut", "t_s": round(t_sim, 4), "x_m": round(x0, 3),
+                    "run_fragment": k, "deviation": round(float(d[k]), 3),
+                })  # fmt: skip
+                g += n_frag
+                if not fell:
+                    state = st.boundary_states[0, n_frag]
+                    v_meas = (float(state[1]) - x0) / max(n * dt, 1e-9)
+                if pending is not None:
+                    self._judge(pending, state, fell)
+                    pending = None
+                    nxt += 1
+            if fell:
+                q = q_all[-1]
+                fall = (t_sim, float(q[-1, 0]) if len(q) else x0, phase.value)
+                if pending is not None:
+                    pending.reason = f"fell in {phase.value}"
+            x = float(state[1])
+            if not fell and ob is not None and phase in (Phase.RUN, Phase.TRANS_OUT):
+                stance = int(run.ref.stance[g % K])
+                foot, _ = self.stance_foot(state, stance, heading, level)
+                p, _, _ = self._plan(foot, v_meas, g, nxt, heading) if nxt < len(
+                    course.obstacles) else (None, 0, 0)  # fmt: skip
+                plan_n = 0 if p is None else p.n
+            view = View(
+                fell=fell,
+                passed_end=x >= course.length,
+                obstacle_ahead=nxt < len(course.obstacles),
+                steps_left=plan_n,
+            )
+            phase = next_phase(phase, view)
+            if phase not in FINAL and t_sim > max_s:
+                fall = (t_sim, x, "timeout")
+                phase = Phase.FELL
+            if progress is not None:
+                progress(min(x, course.length), course.length)
+
+        wall = time.perf_counter() - t_wall
+        report = CourseReport(
+            course=course.name,
+            completed=phase is Phase.DONE and all(o.success for o in obstacles),
+            obstacles=obstacles,
+            sim_seconds=t_sim,
+            wall_seconds=wall,
+            fall_time=None if fall is None else fall[0],
+            fall_x=None if fall is None else fall[1],
+            fall_phase=None if fall is None else fall[2],
+            distance=float(state[1]),
+            steps=steps_log,
+            physics_steps=physics,
+            controllers={
+                "run": "the run family (skills/run/family.npz) under its foresight, θ = (ϕ, v) "
+                f"from Eq. 7; speeds {self.speed_bounds[0]:g}-{self.speed_bounds[1]:g} m/s",
+                "transIn": "the run family's last step at v_in (no learned θ_in, M'_θin)",
+                "clear": "each skill's height family member under its recipe's foresight "
+                "(no composition-learned M'_h)",
+                "transOut": "the run family from its best-matching fragment (no S_θout, Eq. 14)",
+                "blending": "none (§5.3 not built)",
+            },
+        )
+        return Crossing(report=report, dt=dt, qpos=np.concatenate(q_all, 0), phases=phases)
+
+    def _judge(self, rep: ObstacleReport, state: np.ndarray, fell: bool) -> None:
+        """Success: no fall through transOut, the pelvis past the obstacle and upright
+        above the ground under it."""
+        ob = self.course.obstacles[rep.index]
+        q = state[1:4]
+        past = ob.x_max if ob.type != "step" else ob.x
+        height = float(q[2] - self.course.ground_height(float(q[0])))
+        if fell:
+            rep.success, rep.reason = False, "fell in transOut"
+        elif q[0] <= past:
+            rep.success, rep.reason = False, f"pelvis at x {q[0]:.2f} m, not past {past:.2f} m"
+        elif height < self.cfg.success_height_m:
+            rep.success, rep.reason = False, f"pelvis {height:.2f} m above the ground"
+        else:
+            rep.success, rep.reason = True, None
