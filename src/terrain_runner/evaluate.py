@@ -5,7 +5,9 @@ its module is imported only when asked for:
 
 * ``track``: :func:`terrain_runner.tracking.evaluate.run_track`;
 * ``feedback``: :func:`terrain_runner.feedback.evaluate.run_feedback`;
-* ``parameterize``: :func:`terrain_runner.parameterize.evaluate.run_parameterize`.
+* ``parameterize``: :func:`terrain_runner.parameterize.evaluate.run_parameterize`;
+* ``compose``: :func:`terrain_runner.compose.evaluate.run_compose`;
+* ``evaluate courses`` (no stage): :func:`terrain_runner.compose.evaluate.run_courses`.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ STAGE_RUNNERS = {
     "track": ("terrain_runner.tracking.evaluate", "run_track"),
     "feedback": ("terrain_runner.feedback.evaluate", "run_feedback"),
     "parameterize": ("terrain_runner.parameterize.evaluate", "run_parameterize"),
+    "compose": ("terrain_runner.compose.evaluate", "run_compose"),
 }
 
 STAGES = tuple(STAGE_RUNNERS)
@@ -28,6 +31,8 @@ STAGE_HELP = {
     "feedback": "the robustness harness: open loop against closed loop, noisy starts, pushes",
     "parameterize": "the height family on a 0.05 m grid of obstacle heights, and its coverage "
     "plot; the run: its family on the 0.5 m/s x 2° grid of speed x turning",
+    "compose": "the paper's robustness test: the runner from d in [30, 100] m every --step "
+    "to the skill's obstacle at its default height",
 }
 
 
@@ -36,12 +41,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.epilog = (
         "stages:\n"
         + "\n".join(f"  {k:13s} {v}" for k, v in STAGE_HELP.items())
-        + "\n\nNothing in the skill folder changes unless --record is given."
+        + "\n\n`evaluate courses --count N --seed S` (no --stage): the runner on N random "
+        "courses.\nNothing in the skill folder changes unless --record is given."
     )
-    p.add_argument("skill", help="skill name (run, jump, vault, drop-roll) or a skill folder")
+    p.add_argument(
+        "skill",
+        help="skill name (run, jump, vault, drop-roll) or a skill folder; or `courses`",
+    )
     p.add_argument(
         "--stage",
-        required=True,
         choices=STAGES,
         help="which stage's result to measure: " + ", ".join(STAGES) + " (see below)",
     )
@@ -76,6 +84,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="parameterize run: the 0.25 m/s x 1° grid (169 points) instead of 0.5 m/s x 2° (49)",
     )
+    p.add_argument(
+        "--step",
+        type=float,
+        default=0.1,
+        metavar="D",
+        help="compose: start distances every D m in [30, 100] (default 0.1: 701 starts)",
+    )
+    p.add_argument("--count", type=int, default=20, help="courses: how many (default 20)")
+    p.add_argument(
+        "--skills-dir",
+        default="skills",
+        metavar="DIR",
+        help="courses: folder of the skill folders (default: skills)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
         "--noise-scale",
@@ -86,5 +108,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from terrain_runner.errors import InputError
+
+    if args.skill == "courses":
+        from terrain_runner.compose.evaluate import run_courses
+
+        return run_courses(args)
+    if args.stage is None:
+        raise InputError(
+            "evaluate", "give --stage (" + ", ".join(STAGES) + ") or `evaluate courses`"
+        )
     module, function = STAGE_RUNNERS[args.stage]
     return getattr(importlib.import_module(module), function)(args)

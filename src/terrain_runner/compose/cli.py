@@ -103,15 +103,18 @@ def render_crossing(crossing, course, video_path: str, strip_path: str, *, fps, 
     cam = TrackingCamera(distance=6.0, elevation=-12.0)
     tiles = []
     dt = 1.0 / fps
-    with SceneRenderer(spec, width=width, height=height, camera=cam) as rend, VideoWriter(
-        video_path, fps=fps
-    ) as video:
+    with (
+        SceneRenderer(spec, width=width, height=height, camera=cam) as rend,
+        VideoWriter(video_path, fps=fps) as video,
+    ):
         q = crossing.qpos[idx]
         rend.set_state(q[0])
         cam.reset(rend.target, velocity=(q[min(1, len(q) - 1), :3] - q[0, :3]) / dt)
         for k, i in enumerate(idx):
             frame = rend.render(q[k], dt=dt)
-            text = f"{course.name}  t {t[k]:.1f} s  x {q[k, 0]:.1f} m  {phase_at(crossing.phases, i)}"
+            text = (
+                f"{course.name}  t {t[k]:.1f} s  x {q[k, 0]:.1f} m  {phase_at(crossing.phases, i)}"
+            )
             if k in keep:
                 tiles.append(frame)
             video.append(label(frame, text))
@@ -163,7 +166,11 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{'completed' if rep.completed else 'not completed'}: {rep.sim_seconds:.2f} s simulated "
         f"in {rep.wall_seconds:.2f} s wall, {rtf:.1f}x real time"
-        + (f" (physics alone: {rep.bench_steps_per_s:.0f} steps/s)" if rep.bench_steps_per_s else ""),
+        + (
+            f" (physics alone: {rep.bench_steps_per_s:.0f} steps/s)"
+            if rep.bench_steps_per_s
+            else ""
+        ),
         file=sys.stderr,
     )
     if args.video:

@@ -18,10 +18,10 @@ It holds no physics, so every transition is testable on its own.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 
-class Phase(str, Enum):
+class Phase(StrEnum):
     RUN = "run"
     TRANS_IN = "transIn"
     CLEAR = "clear"

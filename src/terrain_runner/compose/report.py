@@ -95,7 +95,11 @@ class CourseReport:
             "cleared": sum(o.success for o in self.obstacles),
             "fall": None
             if self.fall_time is None
-            else {"time_s": _num(self.fall_time), "x_m": _num(self.fall_x), "phase": self.fall_phase},
+            else {
+                "time_s": _num(self.fall_time),
+                "x_m": _num(self.fall_x),
+                "phase": self.fall_phase,
+            },
             "distance_m": _num(self.distance),
             "sim_seconds": _num(self.sim_seconds),
             "wall_seconds": _num(self.wall_seconds),

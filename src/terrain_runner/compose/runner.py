@@ -93,19 +93,25 @@ class ClearingSkill:
     def __init__(self, folder: Path, scene):
         from terrain_runner.parameterize.continuation import rbf_model
         from terrain_runner.parameterize.train import family_model, load_family
-        from terrain_runner.tracking import artifact
 
         self.family = fam = load_family(folder, nthread=1, scene=scene)
         t, Z, _ = family_model(folder, fam.dim)
         self._model = rbf_model(t, Z, fam.cfg.step)
+        #: the heights its family holds (:meth:`read_held`)
+        self.held = self.read_held(folder)
+        self.foresight = fam.setup.foresight_config()
+        self.stance0 = int(fam.ref.stance[0])
+
+    @staticmethod
+    def read_held(folder: Path) -> tuple[float, float] | None:
+        """The heights the family holds at its point success (``evaluate --stage
+        parameterize``'s reach), or None where it holds none or was not measured."""
+        from terrain_runner.tracking import artifact
+
         metrics = artifact.read_skill_json(folder)["stages"]["parameterize"].get("metrics", {})
         reach = metrics.get("reach", {})
         lo, hi = reach.get("lowest_ok_from_h0"), reach.get("highest_ok_from_h0")
-        #: the heights its family holds at >= its point success (from `evaluate --stage
-        #: parameterize`), or None where that measure holds none or was not made
-        self.held = None if lo is None or hi is None else (float(lo), float(hi))
-        self.foresight = fam.setup.foresight_config()
-        self.stance0 = int(fam.ref.stance[0])
+        return None if lo is None or hi is None else (float(lo), float(hi))
 
     def holds(self, h: float) -> bool:
         return self.held is not None and self.held[0] - 1e-9 <= h <= self.held[1] + 1e-9
@@ -215,7 +221,11 @@ class CourseRunner:
         max_s = cfg.max_seconds or 2.0 * (course.length - 0.0) / self.speed_bounds[0]
         obstacles = [
             ObstacleReport(
-                index=i, type=ob.type, skill=ob.skill, x=ob.x, height=ob.height,
+                index=i,
+                type=ob.type,
+                skill=ob.skill,
+                x=ob.x,
+                height=ob.height,
                 in_range=self.skill(ob.skill).holds(ob.height),
             )  # fmt: skip
             for i, ob in enumerate(course.obstacles)
@@ -257,7 +267,7 @@ class CourseRunner:
                     v_step = float(plan.speeds[0]) if plan is not None else v_meas
                     line = ApproachLine((ob.x, ob.y), math.radians(ob.yaw))
                 else:
-                    plan, v_step = None, min(max(v_meas, self.speed_bounds[0]), self.speed_bounds[1])
+                    plan, v_step = None, run.c_v  # nothing to plan for: the clip's own speed
                     line = ApproachLine((0.0, 0.0), 0.0)
                 phi = turn_for_step(
                     state[1:3], heading, line, max_turn=math.radians(cfg.max_turn_deg),
@@ -295,6 +305,7 @@ class CourseRunner:
                 steps_log.append({
                     "phase": "clear", "t_s": round(t_sim, 4), "x_m": round(x0, 3),
                     "skill": ob.skill, "height_m": ob.height,
+                    "stance": int(run.ref.stance[g % K]),
                 })  # fmt: skip
                 if not fell:
                     state = st.end_state if st.end_state is not None else st.boundary_states[0, -1]

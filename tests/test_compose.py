@@ -1,0 +1,170 @@
+"""The course runner: its state machine, its report, its command line, and physics."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from terrain_runner.cli import main
+from terrain_runner.compose.cli import phase_at
+from terrain_runner.compose.evaluate import start_distances
+from terrain_runner.compose.machine import Phase, View, next_phase
+from terrain_runner.compose.report import CourseReport, ObstacleReport
+from terrain_runner.world.course import flat_course, get_course
+
+
+# ---- the state machine --------------------------------------------------------
+@pytest.mark.parametrize(
+    "phase, view, expect",
+    [
+        (Phase.RUN, View(obstacle_ahead=True, steps_left=5), Phase.RUN),
+        (Phase.RUN, View(obstacle_ahead=True, steps_left=1), Phase.TRANS_IN),
+        (Phase.RUN, View(obstacle_ahead=True, steps_left=0), Phase.TRANS_IN),
+        (Phase.TRANS_IN, View(obstacle_ahead=True, steps_left=0), Phase.CLEAR),
+        (Phase.CLEAR, View(obstacle_ahead=True), Phase.TRANS_OUT),
+        (Phase.TRANS_OUT, View(obstacle_ahead=True, steps_left=4), Phase.RUN),
+        (Phase.TRANS_OUT, View(obstacle_ahead=True, steps_left=1), Phase.TRANS_IN),
+        (Phase.TRANS_OUT, View(obstacle_ahead=False), Phase.RUN),
+        (Phase.RUN, View(obstacle_ahead=False, passed_end=False), Phase.RUN),
+        (Phase.RUN, View(obstacle_ahead=False, passed_end=True), Phase.DONE),
+        (Phase.RUN, View(obstacle_ahead=True, passed_end=True, steps_left=3), Phase.RUN),
+        (Phase.CLEAR, View(fell=True), Phase.FELL),
+        (Phase.RUN, View(fell=True, passed_end=True), Phase.FELL),
+    ],
+)
+def test_state_machine_transitions(phase, view, expect):
+    assert next_phase(phase, view) is expect
+
+
+@pytest.mark.parametrize("final", [Phase.DONE, Phase.FELL])
+def test_nothing_follows_the_end(final):
+    with pytest.raises(ValueError, match="ended"):
+        next_phase(final, View())
+
+
+def test_a_course_runs_through_every_phase_in_order():
+    """Driving the machine with a plan that counts down visits each phase once per obstacle."""
+    phase, seen, obstacles, steps = Phase.RUN, [], 2, 3
+    while phase not in (Phase.DONE, Phase.FELL):
+        seen.append(phase)
+        if phase is Phase.RUN:
+            steps -= 1
+        elif phase is Phase.TRANS_OUT:
+            obstacles, steps = obstacles - 1, 3
+        phase = next_phase(
+            phase, View(obstacle_ahead=obstacles > 0, steps_left=steps, passed_end=obstacles == 0)
+        )
+    per = [Phase.RUN, Phase.RUN, Phase.TRANS_IN, Phase.CLEAR, Phase.TRANS_OUT]
+    assert seen == per + per
+    assert phase is Phase.DONE
+
+
+# ---- the report ----------------------------------------------------------------
+def test_report_is_strict_json_with_the_promised_keys(tmp_path):
+    o = ObstacleReport(index=0, type="step", skill="jump", x=15.0, height=0.5, in_range=True)
+    o.planned_takeoff_distance, o.actual_takeoff_distance = 3.2, float("nan")
+    rep = CourseReport(course="c", completed=False, obstacles=[o], sim_seconds=6.0,
+                       wall_seconds=2.0, fall_time=4.5, fall_x=14.8, fall_phase="clear")  # fmt: skip
+    path = tmp_path / "r.json"
+    rep.write(path)
+    d = json.loads(path.read_text())
+    assert d["realtime_factor"] == pytest.approx(3.0)
+    assert d["completed"] is False
+    assert d["fall"] == {"time_s": 4.5, "x_m": 14.8, "phase": "clear"}
+    ob = d["obstacles"][0]
+    assert {
+        "skill",
+        "height",
+        "success",
+        "planned_takeoff_distance",
+        "actual_takeoff_speed",
+    } <= set(ob)
+    assert ob["actual_takeoff_distance"] is None  # NaN is not JSON
+    assert (ob["skill"], ob["height"], ob["success"]) == ("jump", 0.5, False)
+
+
+def test_start_distances_are_the_papers_701():
+    d = start_distances(0.1)
+    assert len(d) == 701 and d[0] == 30.0 and d[-1] == pytest.approx(100.0)
+    assert len(start_distances(10.0)) == 8
+    with pytest.raises(ValueError):
+        start_distances(0.0)
+
+
+def test_phase_at_finds_the_phase_of_a_step():
+    phases = [(0, "run"), (400, "transIn"), (600, "clear jump")]
+    assert [phase_at(phases, i) for i in (0, 399, 400, 599, 600, 10_000)] == [
+        "run", "run", "transIn", "transIn", "clear jump", "clear jump",
+    ]  # fmt: skip
+
+
+# ---- the command line ------------------------------------------------------------
+def _error(capsys, *argv):
+    code = main(list(argv))
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def test_run_without_outputs_says_what_to_give(capsys):
+    assert "--json" in _error(capsys, "run")
+
+
+def test_run_names_the_bad_course_file_and_line(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\nobstacles:\n  - type: wall\n    x: 3\n    height: 0.5\n")
+    line = _error(capsys, "run", str(bad), "--json", str(tmp_path / "r.json"))
+    assert "bad.yaml:3" in line
+
+
+def test_run_names_a_skills_folder_without_skills(tmp_path, capsys):
+    line = _error(capsys, "run", "--skills-dir", str(tmp_path), "--json", str(tmp_path / "r.json"))
+    assert "run" in line and str(tmp_path) in line
+
+
+def test_evaluate_without_a_stage_says_so(capsys):
+    assert "--stage" in _error(capsys, "evaluate", "jump")
+
+
+# ---- physics -----------------------------------------------------------------------
+def test_runner_crosses_flat_ground_to_the_end():
+    from terrain_runner.compose.runner import CourseRunner
+
+    rep = CourseRunner(flat_course(10.0)).cross().report
+    assert rep.completed, rep.to_dict()
+    assert rep.distance >= 10.0 and rep.fall_time is None
+    assert rep.sim_seconds > 2.0 and rep.realtime_factor > 0
+    assert all(s["phase"] == "run" for s in rep.steps)
+    # the direction tracker keeps it on the track
+    assert all(abs(s["turn_deg"]) <= 2.0 for s in rep.steps)
+
+
+def test_runner_meets_the_first_obstacle_on_its_first_stance_and_reports_it():
+    """On the default course the planner's step count lands the jump's first stance on the
+    right foot, and the report gives the planned (u_h, v_h) of the family member."""
+    from terrain_runner.compose.runner import CourseRunner
+
+    course = get_course("default")
+    runner = CourseRunner(course)
+    cr = runner.cross()
+    rep = cr.report
+    assert [(o.skill, o.height) for o in rep.obstacles] == [
+        (o.skill, o.height) for o in course.obstacles
+    ]
+    sk = runner.skill("jump")
+    u_h, v_h = sk.uv(course.obstacles[0].height)
+    first = rep.obstacles[0]
+    assert first.planned_takeoff_distance == pytest.approx(u_h)
+    assert first.planned_takeoff_speed == pytest.approx(v_h)
+    assert math.isfinite(first.actual_takeoff_distance)
+    clear = [s for s in rep.steps if s["phase"] == "clear"]
+    assert clear and clear[0]["stance"] == sk.stance0
+    # the approach replanned every step, and the transIn step came right before the jump
+    phases = [s["phase"] for s in rep.steps]
+    assert phases.index("transIn") == phases.index("clear") - 1
+    assert np.isfinite(cr.qpos).all() and len(cr.qpos) == round(rep.sim_seconds / cr.dt) + 1
