@@ -49,6 +49,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "terrain_runner.parameterize.train",
         "continuation: turn a skill's controller into a family over its parameter (height)",
     ),
+    "compose": (
+        "terrain_runner.compose.learn",
+        "learn a clearing skill's transIn from the run (θ_in, u_in, the step's â) by CMA-ES",
+    ),
     "evaluate": (
         "terrain_runner.evaluate",
         "measure a skill stage's result: --stage track, feedback or parameterize",

@@ -91,6 +91,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="D",
         help="compose: start distances every D m in [30, 100] (default 0.1: 701 starts)",
     )
+    p.add_argument(
+        "--height",
+        type=float,
+        metavar="H",
+        help="compose: the obstacle height (m; default: the skill's clip height)",
+    )
     p.add_argument("--count", type=int, default=20, help="courses: how many (default 20)")
     p.add_argument(
         "--skills-dir",

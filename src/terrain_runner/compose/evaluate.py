@@ -1,7 +1,7 @@
 """Composition measured (paper §7): the robustness test and random courses.
 
-- ``terrain-runner evaluate SKILL --stage compose [--step D]``: the skill's obstacle at
-  its default height at x = d, the runner starting at x = 0, for every d in [30, 100] m
+- ``terrain-runner evaluate SKILL --stage compose [--step D] [--height H]``: the skill's
+  obstacle at its default height (that of its clip) at x = d, the runner starting at x = 0, for every d in [30, 100] m
   every D (0.1 m: 701 starts). ``success_rate``: the fraction of starts whose obstacle
   is cleared and the run regained (the obstacle report's ``success``).
 - ``terrain-runner evaluate courses --count N --seed S``: N random courses
@@ -35,12 +35,15 @@ def start_distances(step: float, lo: float = START_RANGE[0], hi: float = START_R
     return lo + step * np.arange(n)
 
 
-def robustness(skill: str, step: float, skills_dir: Path, progress=None) -> dict:
-    """The §7 robustness test of one clearing skill's composition (module docstring)."""
+def robustness(
+    skill: str, step: float, skills_dir: Path, *, height: float | None = None, progress=None
+) -> dict:
+    """The §7 robustness test of one clearing skill's composition (module docstring), at
+    ``height`` (m; None: the skill's default, the height of its own clip)."""
     from terrain_runner.compose.runner import CourseRunner, RunnerConfig
-    from terrain_runner.world.course import DEFAULT_HEIGHT, single_obstacle_course
+    from terrain_runner.world.course import single_obstacle_course
 
-    h = DEFAULT_HEIGHT[skill]
+    h = _h0(Path(skills_dir) / skill) if height is None else float(height)
     cfg = RunnerConfig(skills_dir=skills_dir)
     t0, c0 = time.perf_counter(), time.process_time()
     rows = []
@@ -55,6 +58,7 @@ def robustness(skill: str, step: float, skills_dir: Path, progress=None) -> dict
             "planned_takeoff_speed": o.to_dict()["planned_takeoff_speed"],
             "actual_takeoff_speed": o.to_dict()["actual_takeoff_speed"],
             "realtime_factor": rep.realtime_factor,
+            "fall": rep.to_dict()["fall"],
         })  # fmt: skip
         if progress is not None:
             progress(k + 1, len(ds))
@@ -163,10 +167,12 @@ def run_compose(args: argparse.Namespace) -> int:
         raise InputError("--step", f"expected a positive distance in m, got {args.step}")
     n = len(start_distances(args.step))
     bar = _bar(args, n, f"compose {skill}")
-    out = robustness(skill, args.step, folder.parent, progress=lambda k, _n: bar.update(1))
+    out = robustness(
+        skill, args.step, folder.parent, height=args.height, progress=lambda k, _n: bar.update(1)
+    )
     bar.close()
     print(
-        f"{skill} composed, {out['starts']} starts d in [30, 100] m every {args.step:g} m: "
+        f"{skill} composed ({out['height_m']:g} m), {out['starts']} starts d in [30, 100] m every {args.step:g} m: "
         f"success_rate {out['success_rate']:.3f} (paper {out['paper_success_rate']}); "
         f"failures {out['failures']}",
         file=sys.stderr,

@@ -34,10 +34,11 @@ class ObstacleReport:
       type: step, vault or ledge; skill: the skill that clears it.
       x: where the skill happens (m): a step's riser, a box's near face, a ledge's edge.
       height: its height (m); in_range: within the heights the skill's family holds.
-      planned_takeoff_distance: u_h, the stance foot's distance before x (m) at
-        the clearing maneuver's start that its family member expects.
+      planned_takeoff_distance: the stance foot's distance before x (m) at the
+        clearing maneuver's start that the planner aimed for: u_h of the family
+        member, or u_in of the skill's learned transIn.
       actual_takeoff_distance: the same distance as it happened (None: never reached).
-      planned_takeoff_speed: v_h (m/s); actual_takeoff_speed: the forward CoM
+      planned_takeoff_speed: v_h, or v_in of the learned transIn (m/s); actual_takeoff_speed: the forward CoM
         speed at the maneuver's start.
       success: the character passed the obstacle, is on its far ground and has
         not fallen, one running step after the maneuver.

@@ -45,6 +45,8 @@ from terrain_runner.world.course import Course
 SPEED_QUANTUM = 0.05
 #: Turns likewise (°).
 TURN_QUANTUM = 0.5
+#: A transIn learned at height h serves obstacles within this much of h (m).
+TRANSITION_REACH = 0.05
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,9 @@ class RunnerConfig:
       skills_dir: the folder holding the skill folders (run, jump, vault, drop-roll).
       max_turn_deg: the largest turn per step the direction tracker asks for (°);
         the run family holds ±2° from 2.5 to 4 m/s (its centres, family.npz).
-      lookahead_m: the direction tracker's look-ahead (m).
+      lookahead_m: the direction tracker's look-ahead (m). At 4 m the turns swung
+        ±2° step to step and the run fell within 120 m of flat ground; at 8 m it
+        held 150 m within 1 m of the centre line (with no turning it drifted 13 m).
       max_seconds: stop after this much simulated time (s); None: twice the time
         of the course at the run family's slowest speed.
       success_height_m: a cleared obstacle leaves the pelvis at least this high
@@ -64,7 +68,7 @@ class RunnerConfig:
 
     skills_dir: Path = Path("skills")
     max_turn_deg: float = 2.0
-    lookahead_m: float = 4.0
+    lookahead_m: float = 8.0
     max_seconds: float | None = None
     success_height_m: float = 0.6
 
@@ -91,6 +95,7 @@ class ClearingSkill:
     """One clearing skill's family on the course scene, and its held heights."""
 
     def __init__(self, folder: Path, scene):
+        from terrain_runner.compose.learn import load_transition
         from terrain_runner.parameterize.continuation import rbf_model
         from terrain_runner.parameterize.train import family_model, load_family
 
@@ -101,6 +106,16 @@ class ClearingSkill:
         self.held = self.read_held(folder)
         self.foresight = fam.setup.foresight_config()
         self.stance0 = int(fam.ref.stance[0])
+        #: the learned transIn (``terrain-runner compose``), or None
+        self.transition = load_transition(folder)
+
+    def transin(self, h: float) -> dict | None:
+        """The learned transIn where it was learned for this height (within
+        :data:`TRANSITION_REACH`), else None: the direct switch."""
+        t = self.transition
+        if t is None or abs(float(t["height"]) - h) > TRANSITION_REACH:
+            return None
+        return t
 
     @staticmethod
     def read_held(folder: Path) -> tuple[float, float] | None:
@@ -174,11 +189,18 @@ class CourseRunner:
         return (q[0] + c * dx - s * dy, q[1] + s * dx + c * dy), float(sens.com_vel[0, 0])
 
     # ---- the phases ------------------------------------------------------------
-    def _run_steps(self, state, g, theta, n_frag, level, heading):
-        """The run family at θ for ``n_frag`` fragments from global fragment ``g``."""
+    def _run_steps(self, state, g, theta, n_frag, level, heading, dz=None):
+        """The run family at θ for ``n_frag`` fragments from global fragment ``g``; ``dz``:
+        a learned transIn's change of the step's α, β and â (:mod:`.transition`)."""
         run = self.run
         theta = (_round(theta[0], TURN_QUANTUM), _round(theta[1], SPEED_QUANTUM))
         z = run.clip(self._run_model(np.array(theta))[0], theta)
+        if dz is not None:
+            z = z.copy()
+            z[-2:] += dz[:2]
+            z[: run.m] += dz[2:]
+            z[run.m : 2 * run.m] += dz[2:]
+            z = run.clip(z, theta)
         ctl = run.controller(theta, z)
         loop = ctl.loop
         loop.level = level
@@ -195,6 +217,9 @@ class CourseRunner:
         u_h, v_h = sk.uv(ob.height)
         lo, hi = self.speed_bounds
         v_in = min(max(v_h, lo), hi)
+        t = sk.transin(ob.height)
+        if t is not None:  # the composition's own θ_in and take-off distance (§5.1, §6)
+            u_h, v_in = float(t["u_in"]), float(t["v_in"])
         v0 = min(max(v0, lo), hi)
         D = ob.x - foot[0]
         half = self.run.K // 2
@@ -236,7 +261,7 @@ class CourseRunner:
         steps_log: list[dict] = []
         g, heading, nxt = 0, 0.0, 0
         level = course.ground_height(0.0)
-        v_meas = run.c_v
+        v_meas = v_cmd = run.c_v
         phase = Phase.RUN
         plan_n = 0
         fall = None
@@ -244,11 +269,15 @@ class CourseRunner:
         t_sim = 0.0
         pending: ObstacleReport | None = None
 
+        where = state[1:3].copy()
+
         def record(st, name):
-            nonlocal physics, t_sim
+            nonlocal physics, t_sim, where
             q = st.qpos[0]
             ok = ~np.isnan(q).any(axis=1)
             n = int(ok.sum())
+            if n:
+                where = q[ok, :2].mean(axis=0)
             phases.append((sum(len(x) for x in q_all) - 1, name))
             q_all.append(q[ok])
             physics += st.sim_steps
@@ -263,19 +292,29 @@ class CourseRunner:
                 stance = int(run.ref.stance[g % K])
                 foot, _ = self.stance_foot(state, stance, heading, level)
                 if ob is not None:
-                    plan, u_h, v_h = self._plan(foot, v_meas, g, nxt, heading)
+                    # v_0: the speed the last step was asked for (the measured one is
+                    # noisy; fed back it makes the plan chase the noise); D is measured
+                    plan, u_h, v_h = self._plan(foot, v_cmd, g, nxt, heading)
                     v_step = float(plan.speeds[0]) if plan is not None else v_meas
                     line = ApproachLine((ob.x, ob.y), math.radians(ob.yaw))
                 else:
                     plan, v_step = None, run.c_v  # nothing to plan for: the clip's own speed
                     line = ApproachLine((0.0, 0.0), 0.0)
+                # where the runner is: the pelvis's mean over the last step, not its
+                # sway at the step's end (which alternates with the stance foot)
                 phi = turn_for_step(
-                    state[1:3], heading, line, max_turn=math.radians(cfg.max_turn_deg),
+                    where, heading, line, max_turn=math.radians(cfg.max_turn_deg),
                     lookahead=cfg.lookahead_m,
                 )  # fmt: skip
+                dz = None
+                if phase is Phase.TRANS_IN:
+                    t = self.skill(ob.skill).transin(ob.height)
+                    if t is not None:
+                        v_step, dz = float(t["v_in"]), t["dz"]
                 st, loop, theta = self._run_steps(
-                    state, g, (math.degrees(phi), v_step), half, level, heading
+                    state, g, (math.degrees(phi), v_step), half, level, heading, dz
                 )
+                v_cmd = theta[1]
                 n, fell = record(st, phase.value)
                 heading += math.radians(theta[0])
                 steps_log.append({
@@ -293,6 +332,9 @@ class CourseRunner:
                 sk = self.skill(ob.skill)
                 z = sk.z(ob.height)
                 u_h, v_h = sk.uv(ob.height)
+                t = sk.transin(ob.height)
+                if t is not None:
+                    u_h, v_h = float(t["u_in"]), float(t["v_in"])
                 foot, v_now = self.stance_foot(state, sk.stance0, heading, level)
                 pending = obstacles[nxt]
                 pending.planned_takeoff_distance, pending.planned_takeoff_speed = u_h, v_h

@@ -75,6 +75,7 @@ class Recipe:
     samcon: dict = field(default_factory=dict)
     feedback: dict = field(default_factory=dict)
     parameterize: dict = field(default_factory=dict)
+    compose: dict = field(default_factory=dict)
     path: str = ""
 
     def samcon_config(self, **overrides) -> SamconConfig:
@@ -90,6 +91,7 @@ class Recipe:
             "samcon": dict(self.samcon),
             "feedback": dict(self.feedback),
             "parameterize": dict(self.parameterize),
+            "compose": dict(self.compose),
         }
 
 
@@ -114,6 +116,7 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         "samcon",
         "feedback",
         "parameterize",
+        "compose",
     }
     if unknown:
         raise InputError(p, f"unknown recipe keys {sorted(unknown)}")
@@ -145,6 +148,7 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         samcon=samcon,
         feedback=dict(doc.get("feedback") or {}),
         parameterize=dict(doc.get("parameterize") or {}),
+        compose=dict(doc.get("compose") or {}),
         path=p,
     )
 

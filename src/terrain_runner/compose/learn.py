@@ -1,0 +1,273 @@
+"""``terrain-runner compose SKILL``: learn the skill's transIn by CMA-ES (paper §5.2).
+
+The problem is :class:`~terrain_runner.compose.transition.Transition`: θ_in
+(v_in), the take-off distance the planner aims for (u_in) and the transIn step's
+time-scaling and action offsets (the affine part of M'_θin, Eq. 12), scored by
+the clearing skill's Eq. 10 cost over perturbed running states.
+
+:class:`TransitionLearner` is ask/tell and checkpoints to
+``compose_checkpoint.npz`` in the skill folder after every generation (CMA's
+mean, step size and covariance, the best candidate, the history); a resumed run
+restarts CMA's evolution paths, nothing more. At the end the best candidate is
+measured on running states of another seed and written to ``compose.npz`` with
+its record in ``skill.json`` (``stages.compose``: config, metrics, compute).
+
+Not learned here (the paper's other composition parameters): the clearing
+maneuver's M'_h (Eq. 13), the second round from re-simulated references, and
+S_θout (Eq. 14).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cma
+import mujoco
+import numpy as np
+
+from terrain_runner import __version__
+from terrain_runner.compose.transition import Transition, TransitionConfig
+
+CHECKPOINT = "compose_checkpoint.npz"
+ARTIFACT = "compose.npz"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ComposeConfig:
+    """CMA-ES settings of the transIn search (the recipe's ``compose:`` section)."""
+
+    problem: TransitionConfig = TransitionConfig()
+    popsize: int = 10
+    sigma0: float = 1.0
+    generations: int = 25
+    validation_starts: int = 24
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["problem"] = self.problem.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> ComposeConfig:
+        d = dict(d or {})
+        problem = TransitionConfig(**dict(d.pop("problem", {}) or {}))
+        return cls(problem=problem, **d)
+
+
+class TransitionLearner:
+    """CMA-ES over a :class:`Transition`'s x, ask/tell, checkpointed (module docstring)."""
+
+    def __init__(self, problem: Transition, cfg: ComposeConfig, out_dir: Path | None = None):
+        self.problem, self.cfg, self.out_dir = problem, cfg, out_dir
+        self.generation = 0
+        self.best_x: np.ndarray | None = None
+        self.best_f = np.inf
+        self.history: list[dict] = []
+        self.core_seconds = 0.0
+        self._es = self._new_es(np.zeros(problem.dim), cfg.sigma0)
+
+    def _new_es(self, x0, sigma) -> cma.CMAEvolutionStrategy:
+        opts = {
+            "seed": self.cfg.seed + 1 + self.generation,
+            "verb_log": 0,
+            "verbose": -9,
+            "popsize": self.cfg.popsize,
+        }
+        return cma.CMAEvolutionStrategy(np.asarray(x0, float), sigma, opts)
+
+    def ask(self) -> np.ndarray:
+        return np.array(self._es.ask())
+
+    def tell(self, X: np.ndarray, f: np.ndarray, success: np.ndarray) -> dict:
+        self._es.tell(list(X), list(f))
+        i = int(np.argmin(f))
+        if f[i] < self.best_f:
+            self.best_f, self.best_x = float(f[i]), X[i].copy()
+        rec = {
+            "generation": self.generation,
+            "best_f": float(f[i]),
+            "median_f": float(np.median(f)),
+            "best_success": float(success[i]),
+            "sigma": float(self._es.sigma),
+        }
+        self.generation += 1
+        self.history.append(rec)
+        return rec
+
+    def step(self) -> dict:
+        t = time.process_time()
+        X = self.ask()
+        f, ok = np.zeros(len(X)), np.zeros(len(X))
+        for k, x in enumerate(X):
+            c, s = self.problem.evaluate(x)
+            f[k], ok[k] = float(c.mean()), float(s.mean())
+        rec = self.tell(X, f, ok)
+        self.core_seconds += time.process_time() - t
+        rec["core_seconds"] = self.core_seconds
+        if self.out_dir is not None:
+            self.save_checkpoint()
+        return rec
+
+    # ---- checkpoint ----------------------------------------------------------
+    def save_checkpoint(self) -> None:
+        es = self._es
+        arrays = {
+            "version": np.array(FORMAT_VERSION),
+            "generation": np.array(self.generation),
+            "best_f": np.array(self.best_f),
+            "core_seconds": np.array(self.core_seconds),
+            "history": np.array(json.dumps(self.history)),
+            "config": np.array(json.dumps(self.cfg.to_dict())),
+            "es_mean": np.asarray(es.mean),
+            "es_sigma": np.array(es.sigma),
+            "es_C": np.asarray(es.sm.C),
+        }
+        if self.best_x is not None:
+            arrays["best_x"] = self.best_x
+        tmp = self.out_dir / (CHECKPOINT + ".tmp.npz")
+        np.savez_compressed(tmp, **arrays)
+        tmp.replace(self.out_dir / CHECKPOINT)
+
+    def load_checkpoint(self) -> bool:
+        """Resume from the checkpoint; False if there is none or its settings differ."""
+        path = self.out_dir / CHECKPOINT
+        if not path.is_file():
+            return False
+        with np.load(path, allow_pickle=False) as z:
+            if int(z["version"]) != FORMAT_VERSION:
+                return False
+            if json.loads(str(z["config"])) != json.loads(json.dumps(self.cfg.to_dict())):
+                return False
+            self.generation = int(z["generation"])
+            self.best_f = float(z["best_f"])
+            self.core_seconds = float(z["core_seconds"])
+            self.history = json.loads(str(z["history"]))
+            self.best_x = np.array(z["best_x"]) if "best_x" in z else None
+            es = self._new_es(np.array(z["es_mean"]), float(z["es_sigma"]))
+            es.sm.C = np.array(z["es_C"])
+            es.sm._decompose_C()
+            self._es = es
+        return True
+
+
+# ---- the artifact ----------------------------------------------------------------
+def save_transition(folder: Path, problem: Transition, x: np.ndarray) -> None:
+    p = problem.decode(x)
+    np.savez_compressed(
+        folder / ARTIFACT,
+        version=np.array(FORMAT_VERSION),
+        height=np.array(problem.h),
+        x=np.asarray(x, float),
+        names=np.array(problem.names),
+        scale=problem.scale,
+        v_in=np.array(p["v_in"]),
+        u_in=np.array(p["u_in"]),
+        dz=np.asarray(p["dz"], float),
+    )
+
+
+def load_transition(folder: Path) -> dict | None:
+    """The learned transIn of a skill folder, or None where there is none."""
+    path = Path(folder) / ARTIFACT
+    if not path.is_file():
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        return {k: np.array(z[k]) for k in ("height", "v_in", "u_in", "dz")}
+
+
+def validate(problem_cfg: TransitionConfig, skills_dir: Path, skill: str, x, n: int) -> dict:
+    """Success of x on ``n`` running states of a seed the search never saw."""
+    from dataclasses import replace
+
+    held = Transition(
+        skills_dir, skill, replace(problem_cfg, starts=n, seed=problem_cfg.seed + 1000)
+    )
+    c0, s0 = held.evaluate(np.zeros(held.dim))
+    c, s = held.evaluate(x)
+    return {
+        "validation_starts": int(len(held.starts)),
+        "validation_seed": problem_cfg.seed + 1000,
+        "success": float(s.mean()),
+        "cost": float(c.mean()),
+        "success_direct_switch": float(s0.mean()),
+        "cost_direct_switch": float(c0.mean()),
+    }
+
+
+# ---- command line ------------------------------------------------------------------
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("skill", help="clearing skill name (jump, vault, drop-roll) or folder")
+    p.add_argument("--generations", type=int, help="CMA generations (default: the recipe's)")
+    p.add_argument("--fresh", action="store_true", help="ignore a checkpoint and start over")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from terrain_runner.errors import InputError
+    from terrain_runner.tracking import artifact
+    from terrain_runner.tracking.recipe import load_recipe
+
+    folder = artifact.skill_folder(args.skill)
+    if not (folder / "skill.json").is_file():
+        raise InputError(folder, "no skill folder here (expected skill.json)")
+    recipe = load_recipe(folder / "recipe.yaml")
+    try:
+        cfg = ComposeConfig.from_dict(recipe.compose)
+    except TypeError as e:
+        raise InputError(folder / "recipe.yaml", f"compose: {e}") from None
+    gens = args.generations or cfg.generations
+    t0 = time.process_time()
+    problem = Transition(folder.parent, folder.name, cfg.problem)
+    learner = TransitionLearner(problem, cfg, folder)
+    if not args.fresh and learner.load_checkpoint():
+        print(f"resumed at generation {learner.generation}", file=sys.stderr)
+    bar = tqdm(total=gens, initial=min(learner.generation, gens), desc=f"compose {folder.name}",
+               file=sys.stderr, disable=args.quiet)  # fmt: skip
+    while learner.generation < gens:
+        rec = learner.step()
+        bar.set_postfix(best=f"{rec['best_f']:.2f}", success=f"{rec['best_success']:.2f}")
+        bar.update(1)
+    bar.close()
+    x = learner.best_x if learner.best_x is not None else np.zeros(problem.dim)
+    metrics = validate(cfg.problem, folder.parent, folder.name, x, cfg.validation_starts)
+    save_transition(folder, problem, x)
+    d = problem.decode(x)
+    record = {
+        "config": cfg.to_dict(),
+        "height_m": problem.h,
+        "u_h": problem.u_h,
+        "v_h": problem.v_h,
+        "v_in": d["v_in"],
+        "u_in": d["u_in"],
+        "generations": learner.generation,
+        "history": learner.history,
+        "metrics": metrics,
+        "compute": {
+            "core_seconds": learner.core_seconds + (time.process_time() - t0),
+            "search_core_seconds": learner.core_seconds,
+        },
+        "provenance": {
+            "terrain_runner": __version__,
+            "mujoco": mujoco.__version__,
+            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "command": f"terrain-runner compose {folder.name}",
+        },
+    }
+    artifact.write_stage(folder, "compose", record)
+    print(
+        f"{folder.name} transIn at {problem.h:g} m: v_in {d['v_in']:.2f} m/s, u_in {d['u_in']:.2f} m; "
+        f"success {metrics['success']:.2f} on {metrics['validation_starts']} unseen running states "
+        f"(direct switch {metrics['success_direct_switch']:.2f})",
+        file=sys.stderr,
+    )
+    return 0

@@ -1,0 +1,169 @@
+"""The transIn composition of one clearing skill (paper §5.1-5.2, Eq. 12), as a problem.
+
+A trial, as in §5.2: the character runs one step at θ_in = (0°, v_in) from a
+perturbed running state, runs the transIn step, then clears the obstacle, and
+the trial's cost is the clearing skill's own Eq. 10 cost
+(:class:`~terrain_runner.feedback.clearing.ClearingTask`), which measures its success.
+
+The free parameters x (each in units of its natural step, :data:`SCALE`):
+
+- ``v_in``: the entry speed, from the member's v_h clipped to the run family's
+  speeds (θ_in of §5.1; zero turning);
+- ``du``: the change of the take-off distance the planner aims for, u_in = u_h + du;
+- ``alpha, beta``: the transIn step's time-scaling of the run reference (the run
+  family's own α, β, §4.1);
+- ``a[0..m)``: the transIn step's action offsets â (symmetric, both stances):
+  the affine part of M'_θin (Eq. 12). The gain matrix M stays the run's.
+
+The perturbed running states are the run family's noisy starts run for two steps
+at the clip's speed; each trial moves them along x so that the transIn step
+starts where the planner would start it (the stance foot l(v_in) + u_in before
+the obstacle), so the trial measures the transition, not the approach.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: Natural step of each free parameter (x = 1 is one step).
+SCALE = {"v_in": 0.3, "du": 0.2, "alpha": 0.05, "beta": 0.05, "a": 0.1}
+#: Where the obstacle stands in a trial's scene (m).
+OBSTACLE_X = 12.0
+
+
+@dataclass(frozen=True)
+class TransitionConfig:
+    """A transIn problem's settings (the recipe's ``compose:`` section).
+
+    Attributes:
+      height: the obstacle height (m); None: the skill's clip height.
+      starts: perturbed running states each candidate is scored on.
+      seed: the noise of those states.
+    """
+
+    height: float | None = None
+    starts: int = 8
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class Transition:
+    """The transIn problem of one skill at one height (module docstring)."""
+
+    def __init__(self, skills_dir: Path, skill: str, cfg: TransitionConfig | None = None):
+        from terrain_runner.compose.runner import ClearingSkill, _round
+        from terrain_runner.parameterize.continuation import plane_rbf
+        from terrain_runner.parameterize.train import family_model, load_family
+        from terrain_runner.plan.speed import StepLengthModel
+        from terrain_runner.world.build import compile_scene
+        from terrain_runner.world.course import single_obstacle_course
+
+        self.cfg = cfg = cfg or TransitionConfig()
+        skills_dir = Path(skills_dir)
+        self._round = _round
+        # the skill's clip height, from its family (loaded once on its own scene first)
+        h = cfg.height
+        if h is None:
+            h = load_family(skills_dir / skill, nthread=1).h0
+        self.h = float(h)
+        self.course = single_obstacle_course(skill, self.h, x=OBSTACLE_X)
+        self.scene = compile_scene(self.course)
+        self.run = run = load_family(skills_dir / "run", nthread=1, scene=self.scene)
+        th, Z, val = family_model(skills_dir / "run", run.dim)
+        self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
+        ok = val >= run.cfg.accept
+        self.speed_bounds = (float(th[ok, 1].min()), float(th[ok, 1].max()))
+        self.step_model = StepLengthModel.from_skill(skills_dir / "run")
+        self.skill = ClearingSkill(skills_dir / skill, self.scene)
+        self.u_h, self.v_h = self.skill.uv(self.h)
+        self.run_level = self.course.ground_height(0.0)
+        self.clear_level = 0.0  # the skill's own world: a drop lands on z = 0
+        self.m = run.m
+        self.names = ["v_in", "du", "alpha", "beta"] + [f"a[{i}]" for i in range(self.m)]
+        self.scale = np.r_[
+            SCALE["v_in"], SCALE["du"], SCALE["alpha"], SCALE["beta"], np.full(self.m, SCALE["a"])
+        ]
+        self.starts = self._running_states(cfg.starts, np.random.default_rng(cfg.seed))
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    def _running_states(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Noisy run starts after two steps at the clip's speed (fragment K, stance 1)."""
+        run = self.run
+        theta = (0.0, self._round(run.c_v, 0.05))
+        z = run.clip(self._run_model(np.array(theta))[0], theta)
+        ctl = run.controller(theta, z)
+        ctl.loop.level = self.run_level
+        s = run.noisy_starts(n, rng)
+        s[:, 3] += self.run_level
+        st = ctl.run(run.start_states(z, s), run.K)
+        keep = st.survived
+        return st.boundary_states[keep, run.K]
+
+    # ---- x -> the controllers -------------------------------------------------
+    def decode(self, x: np.ndarray) -> dict:
+        """The parameters in their units: v_in (m/s), u_in (m), the transIn z."""
+        x = np.asarray(x, float) * self.scale
+        lo, hi = self.speed_bounds
+        v_in = float(np.clip(np.clip(self.v_h, lo, hi) + x[0], lo, hi))
+        return {"v_in": v_in, "u_in": float(self.u_h + x[1]), "dz": x[2:]}
+
+    def transin_z(self, v_in: float, dz: np.ndarray) -> tuple[tuple, np.ndarray]:
+        run = self.run
+        theta = (0.0, self._round(v_in, 0.05))
+        z = run.clip(self._run_model(np.array(theta))[0], theta).copy()
+        z[-2:] += dz[:2]
+        z[: run.m] += dz[2:]
+        return theta, run.clip(z, theta)
+
+    # ---- one candidate ----------------------------------------------------------
+    def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(b,)`` Eq. 10 costs and successes of candidate ``x`` over the running states."""
+        from terrain_runner.feedback.clearing import ClearingTask
+
+        p = self.decode(x)
+        run, K, half = self.run, self.run.K, self.run.K // 2
+        theta_in = (0.0, self._round(p["v_in"], 0.05))
+        z_in = run.clip(self._run_model(np.array(theta_in))[0], theta_in)
+        # one step at θ_in
+        ctl = run.controller(theta_in, z_in)
+        ctl.loop.level = self.run_level
+        st = ctl.run(self.starts, half, start_fragment=K)
+        s = st.boundary_states[:, half]
+        b = len(s)
+        cost = np.full(b, 100.0)
+        ok = np.zeros(b, bool)
+        alive = st.survived
+        if not alive.any():
+            return cost, ok
+        # move each run so that the transIn step starts where the planner starts it
+        s = s[alive].copy()
+        stance = int(run.ref.stance[(K + half) % K])
+        sens = ctl.loop.sense(s, np.full(len(s), stance), ctl.loop.frame_heading, self.run_level)
+        foot = s[:, 1] + sens.com[:, 0] + sens.d_stance[:, 0]
+        want = OBSTACLE_X - float(self.step_model(p["v_in"])) - p["u_in"]
+        s[:, 1] += want - foot
+        theta, z = self.transin_z(p["v_in"], p["dz"])
+        ctl = run.controller(theta, z)
+        ctl.loop.level = self.run_level
+        st2 = ctl.run(s, half, start_fragment=K + half)
+        up = st2.survived
+        ids = np.flatnonzero(alive)[up]
+        if len(ids) == 0:
+            return cost, ok
+        c_ctl, _ = self.skill.family.controller(self.h, self.skill.z(self.h), self.skill.foresight)
+        c_ctl.loop.level = self.clear_level
+        st3 = c_ctl.run(st2.boundary_states[up, half], c_ctl.loop.ref.K, record_steps=True)
+        task = ClearingTask(self.skill.family.skill, c_ctl.loop)
+        c, _ = task(st3.episode())
+        good, _ = task.check(st3.episode())
+        cost[ids] = c
+        ok[ids] = good
+        return cost, ok
