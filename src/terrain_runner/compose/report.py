@@ -40,8 +40,9 @@ class ObstacleReport:
       actual_takeoff_distance: the same distance as it happened (None: never reached).
       planned_takeoff_speed: v_h, or v_in of the learned transIn (m/s); actual_takeoff_speed: the forward CoM
         speed at the maneuver's start.
-      success: the character passed the obstacle, is on its far ground and has
-        not fallen, one running step after the maneuver.
+      success: the skill's task check passed, and one running step after the
+        maneuver the character is past the obstacle, upright on its far ground.
+      task_check: the skill's task criteria (``ClearingTask``), each True or False.
       reason: why not, when it failed.
     """
 
@@ -57,6 +58,7 @@ class ObstacleReport:
     actual_takeoff_speed: float | None = None
     success: bool = False
     reason: str | None = "not reached"
+    task_check: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -146,7 +146,7 @@ class CourseRunner:
         from terrain_runner.parameterize.continuation import plane_rbf
         from terrain_runner.parameterize.train import family_model, load_family
         from terrain_runner.plan.speed import StepLengthModel
-        from terrain_runner.world.build import compile_scene
+        from terrain_runner.world.build import compile_scene, scene_obstacle_geoms
 
         self.course = course
         self.cfg = cfg = cfg or RunnerConfig()
@@ -161,6 +161,7 @@ class CourseRunner:
         self.step_model = StepLengthModel.from_skill(run_dir)
         self.sensor = run.member(1.0, run.ref.F).loop.sense
         self._skills: dict[str, ClearingSkill] = {}
+        self._geoms = scene_obstacle_geoms(self.scene)
 
     def skill(self, name: str) -> ClearingSkill:
         if name not in self._skills:
@@ -237,6 +238,7 @@ class CourseRunner:
 
     # ---- the crossing ------------------------------------------------------------
     def cross(self, progress=None) -> Crossing:
+        from terrain_runner.feedback.clearing import ClearingTask
         from terrain_runner.feedback.distill import deviations
         from terrain_runner.plan.direction import ApproachLine, turn_for_step
 
@@ -342,15 +344,19 @@ class CourseRunner:
                 pending.actual_takeoff_speed = v_now
                 ctl, _ = sk.family.controller(ob.height, z, sk.foresight)
                 ctl.loop.level = self.clear_level(nxt)
-                st = ctl.run(state[None], ctl.loop.ref.K, record_qpos=True)
+                st = ctl.run(state[None], ctl.loop.ref.K, record_steps=True)
                 n, fell = record(st, f"clear {ob.skill}")
+                # the skill's own task check, on this obstacle and its ground
+                task = ClearingTask(ob.skill, ctl.loop, geom=self._geoms[nxt][0])
+                ok, det = task.check(st.episode())
+                pending.task_check = {k: bool(v[0]) for k, v in det.items()}
                 steps_log.append({
                     "phase": "clear", "t_s": round(t_sim, 4), "x_m": round(x0, 3),
                     "skill": ob.skill, "height_m": ob.height,
                     "stance": int(run.ref.stance[g % K]),
                 })  # fmt: skip
                 if not fell:
-                    state = st.end_state if st.end_state is not None else st.boundary_states[0, -1]
+                    state = st.boundary_states[0, -1]
                 level = course.landing_height(nxt)
             # ---- back to the run ----
             else:  # TRANS_OUT
@@ -430,13 +436,17 @@ class CourseRunner:
         return Crossing(report=report, dt=dt, qpos=np.concatenate(q_all, 0), phases=phases)
 
     def _judge(self, rep: ObstacleReport, state: np.ndarray, fell: bool) -> None:
-        """Success: no fall through transOut, the pelvis past the obstacle and upright
-        above the ground under it."""
+        """Success: the skill's own task check passed (:class:`ClearingTask`, as its
+        robustness harness counts it), no fall through transOut, and the pelvis past
+        the obstacle and upright above the ground under it."""
         ob = self.course.obstacles[rep.index]
         q = state[1:4]
         past = ob.x_max if ob.type != "step" else ob.x
         height = float(q[2] - self.course.ground_height(float(q[0])))
-        if fell:
+        failed = [k.replace("_", " ") for k, v in rep.task_check.items() if not v]
+        if failed:
+            rep.success, rep.reason = False, "task check: not " + ", not ".join(failed)
+        elif fell:
             rep.success, rep.reason = False, "fell in transOut"
         elif q[0] <= past:
             rep.success, rep.reason = False, f"pelvis at x {q[0]:.2f} m, not past {past:.2f} m"

@@ -76,8 +76,9 @@ class Obstacle:
     geom: int
 
 
-def obstacle(model: mujoco.MjModel) -> Obstacle | None:
-    for i in range(model.ngeom):
+def obstacle(model: mujoco.MjModel, geom: int | None = None) -> Obstacle | None:
+    """The obstacle box of geom ``geom``; None: the scene's first ``obstacle_*`` geom."""
+    for i in range(model.ngeom) if geom is None else (geom,):
         name = model.geom(i).name
         if name.startswith("obstacle_"):
             pos, size = model.geom_pos[i], model.geom_size[i]
@@ -100,12 +101,15 @@ class ClearingTask:
         w_balance: float = 2.0,
         w_pose: float = 1.0,
         w_action: float = 1.0,
+        geom: int | None = None,
     ):
+        """``geom``: the obstacle's geom on a course with several (default: the first);
+        heights count from ``loop.level``, the ground the skill's own world had at 0."""
         self.skill = skill
         self.criteria = task_for(skill)  # the skill's task criteria
         self.loop = loop
         self.model = loop.model
-        self.obstacle = obstacle(loop.model)
+        self.obstacle = obstacle(loop.model, geom)
         self.w = (w_task, w_time, w_balance, w_pose, w_action)
         ref = loop.ref
         end = ref.states[-1][None]
@@ -118,9 +122,11 @@ class ClearingTask:
         """Height (m) of the ground under ``x``: the skill's rules say which (:func:`ground_under`)."""
         x = np.asarray(x, float)
         o = self.obstacle
+        level = getattr(self.loop, "level", 0.0)
         if o is None:
-            return np.zeros_like(x)
-        return ground_under(SKILL_RULES[self.skill], x, x0=o.x0, x1=o.x1, top=o.top)
+            return np.full_like(x, level)
+        rules = SKILL_RULES[self.skill]
+        return level + ground_under(rules, x, x0=o.x0, x1=o.x1, top=o.top - level)
 
     @staticmethod
     def _tilt(q: np.ndarray) -> np.ndarray:
