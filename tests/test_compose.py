@@ -168,3 +168,31 @@ def test_runner_meets_the_first_obstacle_on_its_first_stance_and_reports_it():
     phases = [s["phase"] for s in rep.steps]
     assert phases.index("transIn") == phases.index("clear") - 1
     assert np.isfinite(cr.qpos).all() and len(cr.qpos) == round(rep.sim_seconds / cr.dt) + 1
+
+
+# ---- the transition learner ------------------------------------------------------
+class _Bowl:
+    """A stand-in problem with the learner's interface: cost |x - 1|² per 'start'."""
+
+    dim = 4
+
+    def evaluate(self, x):
+        c = float(np.sum((np.asarray(x) - 1.0) ** 2))
+        return np.full(3, c), np.full(3, c < 0.5)
+
+
+def test_learner_descends_is_seeded_and_resumes(tmp_path):
+    from terrain_runner.compose.learn import ComposeConfig, TransitionLearner
+
+    cfg = ComposeConfig(popsize=8, sigma0=0.5, seed=3)
+    a = TransitionLearner(_Bowl(), cfg, tmp_path)
+    recs = [a.step() for _ in range(12)]
+    assert recs[-1]["best_f"] < 0.3 * recs[0]["best_f"]
+    b = TransitionLearner(_Bowl(), cfg, None)
+    assert [b.step()["best_f"] for _ in range(3)] == [r["best_f"] for r in recs[:3]]  # same seed
+    c = TransitionLearner(_Bowl(), cfg, tmp_path)
+    assert c.load_checkpoint()
+    assert c.generation == 12 and np.array_equal(c.best_x, a.best_x)
+    np.testing.assert_allclose(c._es.mean, a._es.mean)
+    other = TransitionLearner(_Bowl(), ComposeConfig(popsize=6, seed=3), tmp_path)
+    assert not other.load_checkpoint()  # other settings: start over

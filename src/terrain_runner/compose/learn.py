@@ -32,10 +32,14 @@ import mujoco
 import numpy as np
 
 from terrain_runner import __version__
-from terrain_runner.compose.transition import Transition, TransitionConfig
+from terrain_runner.compose.transition import TransitionConfig, TransOutConfig
 
-CHECKPOINT = "compose_checkpoint.npz"
-ARTIFACT = "compose.npz"
+#: phase -> (checkpoint, artifact) in the skill folder
+FILES = {
+    "in": ("compose_checkpoint.npz", "compose.npz"),
+    "out": ("transout_checkpoint.npz", "transout.npz"),
+}
+CHECKPOINT, ARTIFACT = FILES["in"]
 FORMAT_VERSION = 1
 
 
@@ -62,11 +66,36 @@ class ComposeConfig:
         return cls(problem=problem, **d)
 
 
-class TransitionLearner:
-    """CMA-ES over a :class:`Transition`'s x, ask/tell, checkpointed (module docstring)."""
+@dataclass(frozen=True)
+class TransOutLearnConfig:
+    """CMA-ES settings of the transOut search (the recipe's ``compose: {out: ...}``)."""
 
-    def __init__(self, problem: Transition, cfg: ComposeConfig, out_dir: Path | None = None):
+    problem: TransOutConfig = TransOutConfig()
+    popsize: int = 8
+    sigma0: float = 1.0
+    generations: int = 15
+    validation_starts: int = 16
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["problem"] = self.problem.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> TransOutLearnConfig:
+        d = dict(d or {})
+        problem = TransOutConfig(**dict(d.pop("problem", {}) or {}))
+        return cls(problem=problem, **d)
+
+
+class TransitionLearner:
+    """CMA-ES over a transition problem's x (:class:`~.transition.Transition` or
+    :class:`~.transition.TransOut`), ask/tell, checkpointed (module docstring)."""
+
+    def __init__(self, problem, cfg, out_dir: Path | None = None, checkpoint: str = CHECKPOINT):
         self.problem, self.cfg, self.out_dir = problem, cfg, out_dir
+        self.checkpoint = checkpoint
         self.generation = 0
         self.best_x: np.ndarray | None = None
         self.best_f = np.inf
@@ -132,13 +161,13 @@ class TransitionLearner:
         }
         if self.best_x is not None:
             arrays["best_x"] = self.best_x
-        tmp = self.out_dir / (CHECKPOINT + ".tmp.npz")
+        tmp = self.out_dir / (self.checkpoint + ".tmp.npz")
         np.savez_compressed(tmp, **arrays)
-        tmp.replace(self.out_dir / CHECKPOINT)
+        tmp.replace(self.out_dir / self.checkpoint)
 
     def load_checkpoint(self) -> bool:
         """Resume from the checkpoint; False if there is none or its settings differ."""
-        path = self.out_dir / CHECKPOINT
+        path = self.out_dir / self.checkpoint
         if not path.is_file():
             return False
         with np.load(path, allow_pickle=False) as z:
@@ -159,41 +188,48 @@ class TransitionLearner:
 
 
 # ---- the artifact ----------------------------------------------------------------
-def save_transition(folder: Path, problem: Transition, x: np.ndarray) -> None:
+def save_transition(folder: Path, problem, x: np.ndarray, phase: str = "in") -> None:
     p = problem.decode(x)
+    extra = (
+        {"v_in": np.array(p["v_in"]), "u_in": np.array(p["u_in"])}
+        if phase == "in"
+        else {"v_out": np.array(p["v_out"])}
+    )
     np.savez_compressed(
-        folder / ARTIFACT,
+        folder / FILES[phase][1],
         version=np.array(FORMAT_VERSION),
         height=np.array(problem.h),
         x=np.asarray(x, float),
         names=np.array(problem.names),
         scale=problem.scale,
-        v_in=np.array(p["v_in"]),
-        u_in=np.array(p["u_in"]),
         dz=np.asarray(p["dz"], float),
+        **extra,
     )
 
 
-def load_transition(folder: Path) -> dict | None:
-    """The learned transIn of a skill folder, or None where there is none."""
-    path = Path(folder) / ARTIFACT
+def load_transition(folder: Path, phase: str = "in") -> dict | None:
+    """The learned transIn (``phase="in"``) or transOut of a skill folder, or None."""
+    path = Path(folder) / FILES[phase][1]
     if not path.is_file():
         return None
     with np.load(path, allow_pickle=False) as z:
-        return {k: np.array(z[k]) for k in ("height", "v_in", "u_in", "dz")}
+        if int(z["version"]) != FORMAT_VERSION:
+            return None
+        return {k: np.array(z[k]) for k in z.files if k not in ("names",)}
 
 
-def validate(problem_cfg: TransitionConfig, skills_dir: Path, skill: str, x, n: int) -> dict:
-    """Success of x on ``n`` running states of a seed the search never saw."""
+def validate(problem_cls, problem_cfg, skills_dir: Path, skill: str, x, n: int) -> dict:
+    """Success of x on ``n`` starts of a seed the search never saw, beside x = 0 (the
+    direct switch)."""
     from dataclasses import replace
 
-    held = Transition(
+    held = problem_cls(
         skills_dir, skill, replace(problem_cfg, starts=n, seed=problem_cfg.seed + 1000)
     )
     c0, s0 = held.evaluate(np.zeros(held.dim))
     c, s = held.evaluate(x)
     return {
-        "validation_starts": int(len(held.starts)),
+        "validation_starts": int(len(s)),
         "validation_seed": problem_cfg.seed + 1000,
         "success": float(s.mean()),
         "cost": float(c.mean()),
@@ -205,6 +241,12 @@ def validate(problem_cfg: TransitionConfig, skills_dir: Path, skill: str, x, n: 
 # ---- command line ------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("skill", help="clearing skill name (jump, vault, drop-roll) or folder")
+    p.add_argument(
+        "--phase",
+        choices=("in", "out"),
+        default="in",
+        help="in: transIn (θ_in, u_in, the last run step's offsets); out: transOut (default in)",
+    )
     p.add_argument("--generations", type=int, help="CMA generations (default: the recipe's)")
     p.add_argument("--fresh", action="store_true", help="ignore a checkpoint and start over")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -221,52 +263,69 @@ def run(args: argparse.Namespace) -> int:
     if not (folder / "skill.json").is_file():
         raise InputError(folder, "no skill folder here (expected skill.json)")
     recipe = load_recipe(folder / "recipe.yaml")
+    from terrain_runner.compose.transition import Transition, TransOut
+
+    section = dict(recipe.compose or {})
+    phase = args.phase
+    cfg_cls, problem_cls = (
+        (ComposeConfig, Transition) if phase == "in" else (TransOutLearnConfig, TransOut)
+    )
     try:
-        cfg = ComposeConfig.from_dict(recipe.compose)
+        cfg = cfg_cls.from_dict(section.get(phase))
     except TypeError as e:
-        raise InputError(folder / "recipe.yaml", f"compose: {e}") from None
+        raise InputError(folder / "recipe.yaml", f"compose: {phase}: {e}") from None
     gens = args.generations or cfg.generations
     t0 = time.process_time()
-    problem = Transition(folder.parent, folder.name, cfg.problem)
-    learner = TransitionLearner(problem, cfg, folder)
+    problem = problem_cls(folder.parent, folder.name, cfg.problem)
+    learner = TransitionLearner(problem, cfg, folder, FILES[phase][0])
     if not args.fresh and learner.load_checkpoint():
         print(f"resumed at generation {learner.generation}", file=sys.stderr)
-    bar = tqdm(total=gens, initial=min(learner.generation, gens), desc=f"compose {folder.name}",
-               file=sys.stderr, disable=args.quiet)  # fmt: skip
+    bar = tqdm(total=gens, initial=min(learner.generation, gens),
+               desc=f"compose {folder.name} ({phase})", file=sys.stderr,
+               disable=args.quiet)  # fmt: skip
     while learner.generation < gens:
         rec = learner.step()
         bar.set_postfix(best=f"{rec['best_f']:.2f}", success=f"{rec['best_success']:.2f}")
         bar.update(1)
     bar.close()
     x = learner.best_x if learner.best_x is not None else np.zeros(problem.dim)
-    metrics = validate(cfg.problem, folder.parent, folder.name, x, cfg.validation_starts)
-    save_transition(folder, problem, x)
+    metrics = validate(
+        problem_cls, cfg.problem, folder.parent, folder.name, x, cfg.validation_starts
+    )
+    save_transition(folder, problem, x, phase)
     d = problem.decode(x)
     record = {
         "config": cfg.to_dict(),
         "height_m": problem.h,
-        "u_h": problem.u_h,
-        "v_h": problem.v_h,
-        "v_in": d["v_in"],
-        "u_in": d["u_in"],
+        "parameters": {k: v for k, v in d.items() if k != "dz"},
+        "x": [float(v) for v in x],
+        "x_names": list(problem.names),
         "generations": learner.generation,
         "history": learner.history,
         "metrics": metrics,
-        "compute": {
-            "core_seconds": learner.core_seconds + (time.process_time() - t0),
-            "search_core_seconds": learner.core_seconds,
-        },
+        "compute": {"core_seconds": learner.core_seconds + (time.process_time() - t0)},
         "provenance": {
             "terrain_runner": __version__,
             "mujoco": mujoco.__version__,
             "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "command": f"terrain-runner compose {folder.name}",
+            "command": f"terrain-runner compose {folder.name} --phase {phase}",
         },
     }
-    artifact.write_stage(folder, "compose", record)
+    if phase == "in":
+        record.update(u_h=problem.u_h, v_h=problem.v_h)
+    doc = artifact.read_skill_json(folder)
+    stage = dict(doc["stages"].get("compose", {}))
+    stage["transIn" if phase == "in" else "transOut"] = record
+    stage["compute"] = {
+        "core_seconds": sum(
+            stage[k]["compute"]["core_seconds"] for k in ("transIn", "transOut") if k in stage
+        )
+    }
+    artifact.write_stage(folder, "compose", stage)
     print(
-        f"{folder.name} transIn at {problem.h:g} m: v_in {d['v_in']:.2f} m/s, u_in {d['u_in']:.2f} m; "
-        f"success {metrics['success']:.2f} on {metrics['validation_starts']} unseen running states "
+        f"{folder.name} {'transIn' if phase == 'in' else 'transOut'} at {problem.h:g} m: "
+        f"{ {k: round(v, 3) for k, v in record['parameters'].items()} }; success "
+        f"{metrics['success']:.2f} on {metrics['validation_starts']} unseen starts "
         f"(direct switch {metrics['success_direct_switch']:.2f})",
         file=sys.stderr,
     )

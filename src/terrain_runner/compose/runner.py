@@ -106,13 +106,14 @@ class ClearingSkill:
         self.held = self.read_held(folder)
         self.foresight = fam.setup.foresight_config()
         self.stance0 = int(fam.ref.stance[0])
-        #: the learned transIn (``terrain-runner compose``), or None
-        self.transition = load_transition(folder)
+        #: the learned transIn and transOut (``terrain-runner compose``), or None
+        self.transition = load_transition(folder, "in")
+        self.transition_out = load_transition(folder, "out")
 
-    def transin(self, h: float) -> dict | None:
-        """The learned transIn where it was learned for this height (within
-        :data:`TRANSITION_REACH`), else None: the direct switch."""
-        t = self.transition
+    def transin(self, h: float, phase: str = "in") -> dict | None:
+        """The learned transIn (or transOut) where it was learned for this height
+        (within :data:`TRANSITION_REACH`), else None: the direct switch."""
+        t = self.transition if phase == "in" else self.transition_out
         if t is None or abs(float(t["height"]) - h) > TRANSITION_REACH:
             return None
         return t
@@ -367,11 +368,17 @@ class CourseRunner:
                 )
                 k = int(np.argmin(d))
                 g = g + ((k - g) % K)  # the global fragment at that run phase
-                n_frag = half - (k % half)
+                n_frag = half - (k % half) + half  # to the next step boundary, and a step
+                v_out, dz = min(max(v_meas, self.speed_bounds[0]), self.speed_bounds[1]), None
+                t = self.skill(course.obstacles[nxt].skill).transin(
+                    course.obstacles[nxt].height, "out"
+                )
+                if t is not None:  # the learned transOut segment (θ_out and its offsets)
+                    v_out, dz = float(t["v_out"]), t["dz"]
                 st, loop, theta = self._run_steps(
-                    state, g, (0.0, min(max(v_meas, self.speed_bounds[0]), self.speed_bounds[1])),
-                    n_frag, level, heading,
+                    state, g, (0.0, v_out), n_frag, level, heading, dz
                 )  # fmt: skip
+                v_cmd = theta[1]
                 n, fell = record(st, "transOut")
                 steps_log.append({
                     "phase": "transOut", "t_s": round(t_sim, 4), "x_m": round(x0, 3),

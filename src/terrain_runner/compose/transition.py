@@ -167,3 +167,129 @@ class Transition:
         cost[ids] = c
         ok[ids] = good
         return cost, ok
+
+
+@dataclass(frozen=True)
+class TransOutConfig:
+    """A transOut problem's settings (the recipe's ``compose: {out: ...}``).
+
+    Attributes:
+      starts: the clearing maneuver's noisy starts whose end states (those that pass
+        its task check) the transOut is scored from.
+      cycles: run cycles after the transOut segment that the run must hold.
+      seed: the noise of those starts.
+    """
+
+    starts: int = 8
+    cycles: int = 2
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class TransOut:
+    """The transOut of one skill (§5.2): from the clearing's end back to the run.
+
+    The segment runs the run family from the run reference's fragment that the
+    end state matches best up to the next step boundary and one step more, at
+    θ_out = (0°, v_out) with the segment's own α, β and â offsets (x: ``v_out``,
+    ``alpha``, ``beta``, ``a[0..m)``, in :data:`SCALE` steps); then the plain run
+    family at θ_out must hold ``cycles`` cycles. The cost is Eq. 14's first and
+    third terms: the time lost to a fall (×10) and the end state's distance to
+    the run reference (×0.1). The paper learns a SIMBICON-style S_θout here; this
+    is the run family's own controller with a learned offset instead.
+    """
+
+    def __init__(self, skills_dir: Path, skill: str, cfg: TransOutConfig | None = None):
+        from terrain_runner.compose.runner import ClearingSkill, _round
+        from terrain_runner.parameterize.continuation import plane_rbf
+        from terrain_runner.parameterize.train import family_model, load_family
+
+        self.cfg = cfg = cfg or TransOutConfig()
+        skills_dir = Path(skills_dir)
+        self._round = _round
+        sk = ClearingSkill(skills_dir / skill, None)
+        fam = sk.family
+        self.h = float(fam.h0)
+        self.scene = fam.model_at(self.h)
+        self.landing = float(fam.course.landing_height(0))
+        ok, st = fam.run_foresight(
+            self.h, sk.z(self.h), fam.noisy_starts(cfg.starts, np.random.default_rng(cfg.seed)),
+            sk.foresight,
+        )  # fmt: skip
+        self.ends = st.boundary_states[ok, -1]
+        self.clear_success = float(ok.mean())
+        self.run = run = load_family(skills_dir / "run", nthread=1, scene=self.scene)
+        th, Z, val = family_model(skills_dir / "run", run.dim)
+        self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
+        acc = val >= run.cfg.accept
+        self.speed_bounds = (float(th[acc, 1].min()), float(th[acc, 1].max()))
+        self.m = run.m
+        self.names = ["v_out", "alpha", "beta"] + [f"a[{i}]" for i in range(self.m)]
+        self.scale = np.r_[
+            SCALE["v_in"], SCALE["alpha"], SCALE["beta"], np.full(self.m, SCALE["a"])
+        ]
+        # the clearing's end speed: θ_out's speed before x moves it (§5.2)
+        q = self.ends[:, 1 + self.scene.nq : 1 + self.scene.nq + 1]
+        self.v_end = float(np.clip(np.mean(q) if len(q) else run.c_v, *self.speed_bounds))
+        self.match = [self._match(s) for s in self.ends]
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    def _match(self, s: np.ndarray) -> int:
+        from terrain_runner.feedback.distill import deviations
+
+        loop = self.run.member(1.0, self.run.ref.F).loop
+        loop.level = self.landing
+        d = [np.linalg.norm(deviations(loop, s[None], k)) for k in range(self.run.K)]
+        return int(np.argmin(d))
+
+    def decode(self, x: np.ndarray) -> dict:
+        x = np.asarray(x, float) * self.scale
+        lo, hi = self.speed_bounds
+        return {"v_out": float(np.clip(self.v_end + x[0], lo, hi)), "dz": x[1:]}
+
+    def segment_z(self, v: float, dz: np.ndarray) -> tuple[tuple, np.ndarray]:
+        run = self.run
+        theta = (0.0, self._round(v, 0.05))
+        z = run.clip(self._run_model(np.array(theta))[0], theta).copy()
+        z[-2:] += dz[:2]
+        z[: run.m] += dz[2:]
+        return theta, run.clip(z, theta)
+
+    def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(b,)`` costs and whether each run held, over the clearing's end states."""
+        from terrain_runner.feedback.distill import deviations
+
+        p = self.decode(x)
+        run, K, half = self.run, self.run.K, self.run.K // 2
+        theta, z = self.segment_z(p["v_out"], p["dz"])
+        theta0 = (0.0, self._round(p["v_out"], 0.05))
+        z0 = run.clip(self._run_model(np.array(theta0))[0], theta0)
+        b = len(self.ends)
+        cost, held = np.zeros(b), np.zeros(b, bool)
+        T = self.cfg.cycles * K * run.ref.F * run.ref.dt
+        for i, (s, k) in enumerate(zip(self.ends, self.match, strict=True)):
+            n_seg = half - (k % half) + half
+            ctl = run.controller(theta, z)
+            ctl.loop.level = self.landing
+            st = ctl.run(s[None], n_seg, start_fragment=k)
+            if not st.survived[0]:
+                cost[i] = 10.0 * (T + 1.0)
+                continue
+            ctl2 = run.controller(theta0, z0)
+            ctl2.loop.level = self.landing
+            g = k + n_seg
+            st2 = ctl2.run(st.boundary_states[:, n_seg], self.cfg.cycles * K, start_fragment=g)
+            lost = (st2.n_steps - st2.survival_steps()[0]) * run.ref.dt
+            cost[i] = 10.0 * lost
+            if st2.survived[0]:
+                held[i] = True
+                e = st2.boundary_states[0, -1][None]
+                cost[i] += 0.1 * float(
+                    np.linalg.norm(deviations(ctl2.loop, e, g + self.cfg.cycles * K))
+                )
+        return cost, held
