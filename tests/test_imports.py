@@ -35,8 +35,9 @@ RANKS = {
     "terrain_runner.parameterize": 4,
     "terrain_runner.plan": 5,
     "terrain_runner.render.playback": 5,  # plays every stage's result
-    "terrain_runner.cli": 6,
-    "terrain_runner.evaluate": 6,
+    "terrain_runner.compose": 6,  # composition and the online runner: every stage below
+    "terrain_runner.cli": 7,
+    "terrain_runner.evaluate": 7,
 }
 TOP = max(RANKS.values())
 

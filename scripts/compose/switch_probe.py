@@ -35,7 +35,9 @@ theta = (0.0, v)
 zr = run.clip(plane_rbf(th, Zr, (run.cfg.grid[1], run.cfg.grid[0]))(np.array(theta))[0], theta)
 starts = run.noisy_starts(n, np.random.default_rng(seed))
 st, m = run.run(theta, zr, starts, 3)
-print(f"run at {v} m/s: {st.survived.sum()}/{n} up after 3 cycles, speed {np.nanmean(m['speed']):.2f}")
+print(
+    f"run at {v} m/s: {st.survived.sum()}/{n} up after 3 cycles, speed {np.nanmean(m['speed']):.2f}"
+)
 
 fam = load_family(Path("skills") / skill, nthread=1)
 t, Zs, _ = family_model(Path("skills") / skill, fam.dim)
@@ -48,8 +50,11 @@ print(f"{skill} at {h} m: u_h {u_h:.2f} m, v_h {v_h:.2f} m/s, first stance {stan
 ok_all = []
 for i in range(n):
     b = st.boundary_states[i]
-    gs = [g for g in range(run.K, b.shape[0]) if np.isfinite(b[g, 0])
-          and int(run.ref.stance[g % run.K]) == stance0]
+    gs = [
+        g
+        for g in range(run.K, b.shape[0])
+        if np.isfinite(b[g, 0]) and int(run.ref.stance[g % run.K]) == stance0
+    ]
     if not gs:
         print(i, "fell before a switch point")
         ok_all.append(False)
@@ -71,6 +76,8 @@ for i in range(n):
     task = ClearingTask(skill, ctl.loop)
     ok, det = task.check(stt.episode())
     ok_all.append(bool(ok[0]))
-    print(f"start {i}: switch at fragment {g}, deviation {d.min():.1f} (median {np.median(d):.1f}), "
-          f"speed {sens.com_vel[0,0]:.2f}: {'ok' if ok[0] else 'FAIL ' + str({k: bool(x[0]) for k, x in det.items()})}")
+    print(
+        f"start {i}: switch at fragment {g}, deviation {d.min():.1f} (median {np.median(d):.1f}), "
+        f"speed {sens.com_vel[0, 0]:.2f}: {'ok' if ok[0] else 'FAIL ' + str({k: bool(x[0]) for k, x in det.items()})}"
+    )
 print(f"{skill} {h} m from the run at {v} m/s: {np.mean(ok_all):.2f} of {n}")

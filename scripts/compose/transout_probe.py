@@ -28,7 +28,9 @@ fam = load_family(Path("skills") / skill, nthread=1)
 t, Zs, _ = family_model(Path("skills") / skill, fam.dim)
 h = fam.h0
 z = fam.clip(rbf_model(t, Zs, fam.cfg.step)(h)[0])
-ok, st = fam.run_foresight(h, z, fam.noisy_starts(n, np.random.default_rng(seed)), fam.setup.foresight_config())
+ok, st = fam.run_foresight(
+    h, z, fam.noisy_starts(n, np.random.default_rng(seed)), fam.setup.foresight_config()
+)
 ends = st.boundary_states[ok, -1]
 print(f"{skill} at {h} m: {ok.sum()}/{n} pass the task check")
 landing = fam.course.landing_height(0)
@@ -46,8 +48,10 @@ for s in ends:
     ctl.loop.level = landing
     r = ctl.run(s[None], cycles * run.K, start_fragment=k)
     held.append(bool(r.survived[0]))
-    print(f"  match fragment {k} at distance {d[k]:.1f} (run's own noisy starts: see below): "
-          f"{'ran' if r.survived[0] else 'fell at %.2f s' % (r.fall_step[0] * run.ref.dt)}")
+    print(
+        f"  match fragment {k} at distance {d[k]:.1f} (run's own noisy starts: see below): "
+        f"{'ran' if r.survived[0] else 'fell at %.2f s' % (r.fall_step[0] * run.ref.dt)}"
+    )
 noisy = run.noisy_starts(8, np.random.default_rng(seed))
 loop.level = 0.0  # the run's own starts stand on z = 0
 dn = np.linalg.norm(deviations(loop, noisy, 0), axis=1)

@@ -63,3 +63,9 @@ parameterize:
   popsize: 14
   max_generations: 50
   validate_under_controller: true
+compose:
+  # transIn by CMA-ES (terrain-runner compose jump): 12 perturbed running states a
+  # candidate, 20 generations of 10
+  in:
+    problem: {starts: 12}
+    generations: 20

@@ -32,15 +32,11 @@ import mujoco
 import numpy as np
 
 from terrain_runner import __version__
+from terrain_runner.compose.artifact import FILES, FORMAT_VERSION, load_transition
 from terrain_runner.compose.transition import TransitionConfig, TransOutConfig
 
-#: phase -> (checkpoint, artifact) in the skill folder
-FILES = {
-    "in": ("compose_checkpoint.npz", "compose.npz"),
-    "out": ("transout_checkpoint.npz", "transout.npz"),
-}
 CHECKPOINT, ARTIFACT = FILES["in"]
-FORMAT_VERSION = 1
+__all__ = ["load_transition"]
 
 
 @dataclass(frozen=True)
@@ -191,10 +187,11 @@ class TransitionLearner:
 def save_transition(folder: Path, problem, x: np.ndarray, phase: str = "in") -> None:
     p = problem.decode(x)
     extra = (
-        {"v_in": np.array(p["v_in"]), "u_in": np.array(p["u_in"])}
+        {"v_in": np.array(p["v_in"]), "u_in": np.array(p["u_in"]), "dz_clear": p["dz_clear"],
+         "blend": np.array(bool(problem.cfg.blend))}
         if phase == "in"
         else {"v_out": np.array(p["v_out"])}
-    )
+    )  # fmt: skip
     np.savez_compressed(
         folder / FILES[phase][1],
         version=np.array(FORMAT_VERSION),
@@ -205,17 +202,6 @@ def save_transition(folder: Path, problem, x: np.ndarray, phase: str = "in") -> 
         dz=np.asarray(p["dz"], float),
         **extra,
     )
-
-
-def load_transition(folder: Path, phase: str = "in") -> dict | None:
-    """The learned transIn (``phase="in"``) or transOut of a skill folder, or None."""
-    path = Path(folder) / FILES[phase][1]
-    if not path.is_file():
-        return None
-    with np.load(path, allow_pickle=False) as z:
-        if int(z["version"]) != FORMAT_VERSION:
-            return None
-        return {k: np.array(z[k]) for k in z.files if k not in ("names",)}
 
 
 def validate(problem_cls, problem_cfg, skills_dir: Path, skill: str, x, n: int) -> dict:
@@ -297,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     record = {
         "config": cfg.to_dict(),
         "height_m": problem.h,
-        "parameters": {k: v for k, v in d.items() if k != "dz"},
+        "parameters": {k: v for k, v in d.items() if not k.startswith("dz")},
         "x": [float(v) for v in x],
         "x_names": list(problem.names),
         "generations": learner.generation,

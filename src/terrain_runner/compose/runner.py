@@ -11,7 +11,8 @@ every obstacle in it) through the phases of :mod:`~terrain_runner.compose.machin
   (:func:`~terrain_runner.plan.direction.turn_for_step`). The step count n is
   held to the parity that lands the maneuver's first stance on the right foot;
 - **transIn**: the last running step at the entry speed (v_in = v_h within the
-  run family's speeds);
+  run family's speeds), its reference blended into the clearing's and its
+  foresight looking into the clearing reference (§5.3, :mod:`.blend`);
 - **clear**: the clearing family's member at the obstacle's height (its law
   under its recipe's foresight), from the state the run left, with its heights
   counted from the obstacle's ground (:attr:`ClosedLoop.level`);
@@ -45,6 +46,10 @@ from terrain_runner.world.course import Course
 SPEED_QUANTUM = 0.05
 #: Turns likewise (°).
 TURN_QUANTUM = 0.5
+#: The slowest speed the runner asks of the run family (m/s): its centres reach down
+#: to 2.5 m/s only turning, and straight at 2.5 m/s 2 of 6 noisy runs fell within
+#: 15 cycles, at 2.75 m/s none (``scripts/compose/run_speeds.py``).
+MIN_RUN_SPEED = 2.75
 #: A transIn learned at height h serves obstacles within this much of h (m).
 TRANSITION_REACH = 0.05
 
@@ -87,6 +92,14 @@ class Crossing:
         return (len(self.qpos) - 1) * self.dt
 
 
+def run_speed_bounds(thetas: np.ndarray, validation: np.ndarray, accept: float):
+    """(v_min, v_max): from :data:`MIN_RUN_SPEED` (or the slowest accepted centre) to
+    the fastest accepted centre of the run family."""
+    ok = validation >= accept
+    v = thetas[ok, 1]
+    return (max(float(v.min()), MIN_RUN_SPEED), float(v.max()))
+
+
 def _round(x: float, q: float) -> float:
     return round(round(x / q) * q, 6)
 
@@ -95,7 +108,7 @@ class ClearingSkill:
     """One clearing skill's family on the course scene, and its held heights."""
 
     def __init__(self, folder: Path, scene):
-        from terrain_runner.compose.learn import load_transition
+        from terrain_runner.compose.artifact import load_transition
         from terrain_runner.parameterize.continuation import rbf_model
         from terrain_runner.parameterize.train import family_model, load_family
 
@@ -156,9 +169,8 @@ class CourseRunner:
         self.run = run = load_family(run_dir, nthread=1, scene=self.scene)
         th, Z, val = family_model(run_dir, run.dim)
         self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
-        ok = val >= run.cfg.accept
-        #: the speeds the run family holds (its accepted centres), the planner's bounds
-        self.speed_bounds = (float(th[ok, 1].min()), float(th[ok, 1].max()))
+        #: the planner's speed bounds: those the run family holds (:func:`run_speed_bounds`)
+        self.speed_bounds = run_speed_bounds(th, val, run.cfg.accept)
         self.step_model = StepLengthModel.from_skill(run_dir)
         self.sensor = run.member(1.0, run.ref.F).loop.sense
         self._skills: dict[str, ClearingSkill] = {}
@@ -191,9 +203,10 @@ class CourseRunner:
         return (q[0] + c * dx - s * dy, q[1] + s * dx + c * dy), float(sens.com_vel[0, 0])
 
     # ---- the phases ------------------------------------------------------------
-    def _run_steps(self, state, g, theta, n_frag, level, heading, dz=None):
+    def _run_steps(self, state, g, theta, n_frag, level, heading, dz=None, into=None):
         """The run family at θ for ``n_frag`` fragments from global fragment ``g``; ``dz``:
-        a learned transIn's change of the step's α, β and â (:mod:`.transition`)."""
+        a learned transIn's change of the step's α, β and â (:mod:`.transition`);
+        ``into``: the clearing member's loop that a transIn step blends into."""
         run = self.run
         theta = (_round(theta[0], TURN_QUANTUM), _round(theta[1], SPEED_QUANTUM))
         z = run.clip(self._run_model(np.array(theta))[0], theta)
@@ -207,6 +220,11 @@ class CourseRunner:
         loop = ctl.loop
         loop.level = level
         loop.frame_heading = run._frame0 + heading - loop.heading_rate * g
+        if into is not None:  # transIn: the reference blends into the clearing's (§5.3)
+            from terrain_runner.compose.blend import transin_controller
+
+            ctl = transin_controller(ctl, into, g, n_frag)
+            loop = ctl.loop
         st = ctl.run(state[None], n_frag, start_fragment=g, record_qpos=True)
         return st, loop, theta
 
@@ -236,6 +254,15 @@ class CourseRunner:
             if best is None or p.cost < best.cost:
                 best = p
         return best, u_h, v_h
+
+    @staticmethod
+    def _clear_z(sk: ClearingSkill, h: float) -> np.ndarray:
+        """The clearing member's z, with a learned transIn's M'_h offsets (Eq. 13)."""
+        z = sk.z(h)
+        t = sk.transin(h)
+        if t is not None and "dz_clear" in t:
+            z = sk.family.clip(z + t["dz_clear"])
+        return z
 
     # ---- the crossing ------------------------------------------------------------
     def cross(self, progress=None) -> Crossing:
@@ -309,13 +336,19 @@ class CourseRunner:
                     where, heading, line, max_turn=math.radians(cfg.max_turn_deg),
                     lookahead=cfg.lookahead_m,
                 )  # fmt: skip
-                dz = None
+                dz = into = None
                 if phase is Phase.TRANS_IN:
-                    t = self.skill(ob.skill).transin(ob.height)
+                    sk = self.skill(ob.skill)
+                    t = sk.transin(ob.height)
                     if t is not None:
                         v_step, dz = float(t["v_in"]), t["dz"]
+                    if t is None or bool(t.get("blend", True)):
+                        c_ctl, _ = sk.family.controller(
+                            ob.height, self._clear_z(sk, ob.height), sk.foresight
+                        )
+                        into = c_ctl.loop
                 st, loop, theta = self._run_steps(
-                    state, g, (math.degrees(phi), v_step), half, level, heading, dz
+                    state, g, (math.degrees(phi), v_step), half, level, heading, dz, into
                 )
                 v_cmd = theta[1]
                 n, fell = record(st, phase.value)
@@ -333,7 +366,7 @@ class CourseRunner:
             # ---- the maneuver ----
             elif phase is Phase.CLEAR:
                 sk = self.skill(ob.skill)
-                z = sk.z(ob.height)
+                z = self._clear_z(sk, ob.height)
                 u_h, v_h = sk.uv(ob.height)
                 t = sk.transin(ob.height)
                 if t is not None:

@@ -13,7 +13,12 @@ The free parameters x (each in units of its natural step, :data:`SCALE`):
 - ``alpha, beta``: the transIn step's time-scaling of the run reference (the run
   family's own α, β, §4.1);
 - ``a[0..m)``: the transIn step's action offsets â (symmetric, both stances):
-  the affine part of M'_θin (Eq. 12). The gain matrix M stays the run's.
+  the affine part of M'_θin (Eq. 12). The gain matrix M stays the run's;
+- ``c[0..m)``: the clearing member's â_h offsets on its last knot (the landing
+  half of the maneuver): the affine part of M'_h (Eq. 13).
+
+The transIn step's reference is blended into the clearing's (§5.3,
+:mod:`~terrain_runner.compose.blend`) where ``blend`` is set.
 
 The perturbed running states are the run family's noisy starts run for two steps
 at the clip's speed; each trial moves them along x so that the transIn step
@@ -42,11 +47,14 @@ class TransitionConfig:
       height: the obstacle height (m); None: the skill's clip height.
       starts: perturbed running states each candidate is scored on.
       seed: the noise of those states.
+      blend: the transIn step's reference blends into the clearing's (§5.3,
+        :mod:`~terrain_runner.compose.blend`); False: the run's own.
     """
 
     height: float | None = None
     starts: int = 8
     seed: int = 0
+    blend: bool = True
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -56,7 +64,7 @@ class Transition:
     """The transIn problem of one skill at one height (module docstring)."""
 
     def __init__(self, skills_dir: Path, skill: str, cfg: TransitionConfig | None = None):
-        from terrain_runner.compose.runner import ClearingSkill, _round
+        from terrain_runner.compose.runner import ClearingSkill, _round, run_speed_bounds
         from terrain_runner.parameterize.continuation import plane_rbf
         from terrain_runner.parameterize.train import family_model, load_family
         from terrain_runner.plan.speed import StepLengthModel
@@ -76,18 +84,25 @@ class Transition:
         self.run = run = load_family(skills_dir / "run", nthread=1, scene=self.scene)
         th, Z, val = family_model(skills_dir / "run", run.dim)
         self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
-        ok = val >= run.cfg.accept
-        self.speed_bounds = (float(th[ok, 1].min()), float(th[ok, 1].max()))
+        self.speed_bounds = run_speed_bounds(th, val, run.cfg.accept)
         self.step_model = StepLengthModel.from_skill(skills_dir / "run")
         self.skill = ClearingSkill(skills_dir / skill, self.scene)
         self.u_h, self.v_h = self.skill.uv(self.h)
         self.run_level = self.course.ground_height(0.0)
         self.clear_level = 0.0  # the skill's own world: a drop lands on z = 0
         self.m = run.m
-        self.names = ["v_in", "du", "alpha", "beta"] + [f"a[{i}]" for i in range(self.m)]
+        fam = self.skill.family
+        #: the clearing z's entries M'_h moves: its last knot's â_h (the landing half)
+        self.clear_index = np.arange((fam.cfg.knots - 1) * fam.m, fam.cfg.knots * fam.m)
+        self.names = (
+            ["v_in", "du", "alpha", "beta"]
+            + [f"a[{i}]" for i in range(self.m)]
+            + [f"c[{i}]" for i in range(len(self.clear_index))]
+        )
         self.scale = np.r_[
-            SCALE["v_in"], SCALE["du"], SCALE["alpha"], SCALE["beta"], np.full(self.m, SCALE["a"])
-        ]
+            SCALE["v_in"], SCALE["du"], SCALE["alpha"], SCALE["beta"],
+            np.full(self.m, SCALE["a"]), np.full(len(self.clear_index), SCALE["a"]),
+        ]  # fmt: skip
         self.starts = self._running_states(cfg.starts, np.random.default_rng(cfg.seed))
 
     @property
@@ -113,7 +128,16 @@ class Transition:
         x = np.asarray(x, float) * self.scale
         lo, hi = self.speed_bounds
         v_in = float(np.clip(np.clip(self.v_h, lo, hi) + x[0], lo, hi))
-        return {"v_in": v_in, "u_in": float(self.u_h + x[1]), "dz": x[2:]}
+        dz_clear = np.zeros(self.skill.family.dim)
+        dz_clear[self.clear_index] = x[4 + self.m :]
+        return {
+            "v_in": v_in, "u_in": float(self.u_h + x[1]), "dz": x[2 : 4 + self.m],
+            "dz_clear": dz_clear,
+        }  # fmt: skip
+
+    def clear_z(self, dz_clear: np.ndarray) -> np.ndarray:
+        """The clearing member's z with M'_h's offsets (Eq. 13's affine part)."""
+        return self.skill.family.clip(self.skill.z(self.h) + dz_clear)
 
     def transin_z(self, v_in: float, dz: np.ndarray) -> tuple[tuple, np.ndarray]:
         run = self.run
@@ -126,6 +150,7 @@ class Transition:
     # ---- one candidate ----------------------------------------------------------
     def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(b,)`` Eq. 10 costs and successes of candidate ``x`` over the running states."""
+        from terrain_runner.compose.blend import transin_controller
         from terrain_runner.feedback.clearing import ClearingTask
 
         p = self.decode(x)
@@ -151,19 +176,22 @@ class Transition:
         want = OBSTACLE_X - float(self.step_model(p["v_in"])) - p["u_in"]
         s[:, 1] += want - foot
         theta, z = self.transin_z(p["v_in"], p["dz"])
+        zc = self.clear_z(p["dz_clear"])
+        c_ctl, _ = self.skill.family.controller(self.h, zc, self.skill.foresight)
+        c_ctl.loop.level = self.clear_level
         ctl = run.controller(theta, z)
         ctl.loop.level = self.run_level
+        if self.cfg.blend:
+            ctl = transin_controller(ctl, c_ctl.loop, K + half, half)
         st2 = ctl.run(s, half, start_fragment=K + half)
         up = st2.survived
         ids = np.flatnonzero(alive)[up]
         if len(ids) == 0:
             return cost, ok
-        c_ctl, _ = self.skill.family.controller(self.h, self.skill.z(self.h), self.skill.foresight)
-        c_ctl.loop.level = self.clear_level
         st3 = c_ctl.run(st2.boundary_states[up, half], c_ctl.loop.ref.K, record_steps=True)
         task = ClearingTask(self.skill.family.skill, c_ctl.loop)
         c, _ = task(st3.episode())
-        good, _ = task.check(st3.episode())
+        good, self.last_check = task.check(st3.episode())
         cost[ids] = c
         ok[ids] = good
         return cost, ok
@@ -202,7 +230,7 @@ class TransOut:
     """
 
     def __init__(self, skills_dir: Path, skill: str, cfg: TransOutConfig | None = None):
-        from terrain_runner.compose.runner import ClearingSkill, _round
+        from terrain_runner.compose.runner import ClearingSkill, _round, run_speed_bounds
         from terrain_runner.parameterize.continuation import plane_rbf
         from terrain_runner.parameterize.train import family_model, load_family
 
@@ -223,8 +251,7 @@ class TransOut:
         self.run = run = load_family(skills_dir / "run", nthread=1, scene=self.scene)
         th, Z, val = family_model(skills_dir / "run", run.dim)
         self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
-        acc = val >= run.cfg.accept
-        self.speed_bounds = (float(th[acc, 1].min()), float(th[acc, 1].max()))
+        self.speed_bounds = run_speed_bounds(th, val, run.cfg.accept)
         self.m = run.m
         self.names = ["v_out", "alpha", "beta"] + [f"a[{i}]" for i in range(self.m)]
         self.scale = np.r_[
