@@ -89,3 +89,11 @@ parameterize:
   validation_trials: 40
   max_generations: 25
   validate_under_controller: true
+compose:
+  # transIn by CMA-ES (terrain-runner compose drop-roll): its 2.9 s maneuver makes a
+  # generation of 10 candidates x 8 running states about 100 s, so 12 generations
+  in:
+    generations: 12
+  # transOut (terrain-runner compose drop-roll --phase out): 16 clearing ends a candidate
+  out:
+    problem: {starts: 16}

@@ -69,3 +69,6 @@ compose:
   in:
     problem: {starts: 12}
     generations: 20
+  # transOut (terrain-runner compose jump --phase out): 16 clearing ends a candidate
+  out:
+    problem: {starts: 16}

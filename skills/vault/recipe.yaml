@@ -71,3 +71,8 @@ parameterize:
   knots: 3
   popsize: 14
   max_generations: 50
+compose:
+  # transIn by CMA-ES (terrain-runner compose vault): 8 running states a candidate,
+  # 15 generations of 10
+  in:
+    generations: 15

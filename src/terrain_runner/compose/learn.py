@@ -278,6 +278,17 @@ def run(args: argparse.Namespace) -> int:
     metrics = validate(
         problem_cls, cfg.problem, folder.parent, folder.name, x, cfg.validation_starts
     )
+    if metrics["success"] <= metrics["success_direct_switch"]:
+        # the search did not beat the direct switch on unseen starts: keep the switch
+        metrics["kept"] = (
+            "direct switch (x = 0): the search's best did not beat it on unseen starts"
+        )
+        metrics["search_best_success"] = metrics["success"]
+        x = np.zeros(problem.dim)
+        metrics["success"] = metrics["success_direct_switch"]
+        metrics["cost"] = metrics["cost_direct_switch"]
+    else:
+        metrics["kept"] = "the search's best"
     save_transition(folder, problem, x, phase)
     d = problem.decode(x)
     record = {

@@ -239,7 +239,7 @@ class CourseRunner:
         v_in = min(max(v_h, lo), hi)
         t = sk.transin(ob.height)
         if t is not None:  # the composition's own θ_in and take-off distance (§5.1, §6)
-            u_h, v_in = float(t["u_in"]), float(t["v_in"])
+            u_h, v_in = float(t["u_in"]), min(max(float(t["v_in"]), lo), hi)
         v0 = min(max(v0, lo), hi)
         D = ob.x - foot[0]
         half = self.run.K // 2
