@@ -65,9 +65,9 @@ parameterize:
   validate_under_controller: true
 compose:
   # transIn by CMA-ES (terrain-runner compose jump): 12 perturbed running states a
-  # candidate, 20 generations of 10
+  # candidate, each placed 0.4 m (sigma) off the planner's spot, 20 generations of 10
   in:
-    problem: {starts: 12}
+    problem: {starts: 12, placement_sigma: 0.4}
     generations: 20
   # transOut (terrain-runner compose jump --phase out): 16 clearing ends a candidate
   out:

@@ -30,6 +30,7 @@ through :class:`~terrain_runner.feedback.closedloop.ClosedLoop`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -69,6 +70,12 @@ class RunnerConfig:
         of the course at the run family's slowest speed.
       success_height_m: a cleared obstacle leaves the pelvis at least this high
         above the ground under it.
+      step_memory: if > 0, the planner's step-length model l(v) is corrected by the
+        mean error of this many of the last run steps' measured lengths (stance foot
+        to stance foot). Off by default: on the jump placed at d = 30, 40, ... 100 m
+        the take-offs came out +0.56 m (mean) and 0.53 m (median |error|) from the
+        plan without it, +0.42 m and 0.68 m with 6 steps
+        (``python scripts/compose/takeoff_error.py``).
     """
 
     skills_dir: Path = Path("skills")
@@ -76,6 +83,7 @@ class RunnerConfig:
     lookahead_m: float = 8.0
     max_seconds: float | None = None
     success_height_m: float = 0.6
+    step_memory: int = 0
 
 
 @dataclass
@@ -174,6 +182,7 @@ class CourseRunner:
         self.step_model = StepLengthModel.from_skill(run_dir)
         self.sensor = run.member(1.0, run.ref.F).loop.sense
         self._skills: dict[str, ClearingSkill] = {}
+        self._bias = 0.0  # the step-length model's running correction (m)
         self._geoms = scene_obstacle_geoms(self.scene)
 
     def skill(self, name: str) -> ClearingSkill:
@@ -243,14 +252,13 @@ class CourseRunner:
         v0 = min(max(v0, lo), hi)
         D = ob.x - foot[0]
         half = self.run.K // 2
-        n0 = estimate_steps(D, u_h, v0, v_in, self.step_model)
+        model = dataclasses.replace(self.step_model, b=self.step_model.b + self._bias)
+        n0 = estimate_steps(D, u_h, v0, v_in, model)
         best = None
         for n in (n0 - 1, n0, n0 + 1, n0 + 2):
             if n < 1 or int(self.run.ref.stance[(g + n * half) % self.run.K]) != sk.stance0:
                 continue  # the maneuver must start on its own stance foot
-            p = plan_speeds(
-                D, v0, u_h=u_h, v_in=v_in, model=self.step_model, n=n, bounds=self.speed_bounds
-            )
+            p = plan_speeds(D, v0, u_h=u_h, v_in=v_in, model=model, n=n, bounds=self.speed_bounds)
             if best is None or p.cost < best.cost:
                 best = p
         return best, u_h, v_h
@@ -298,6 +306,9 @@ class CourseRunner:
         physics = 0
         t_sim = 0.0
         pending: ObstacleReport | None = None
+        residuals: list[float] = []
+        last_step = None
+        self._bias = 0.0
 
         where = state[1:3].copy()
 
@@ -321,6 +332,10 @@ class CourseRunner:
             if phase in (Phase.RUN, Phase.TRANS_IN):
                 stance = int(run.ref.stance[g % K])
                 foot, _ = self.stance_foot(state, stance, heading, level)
+                if last_step is not None and cfg.step_memory > 0:  # its length against l(v)
+                    residuals.append(foot[0] - last_step[0] - float(self.step_model(last_step[1])))
+                    del residuals[: -cfg.step_memory]
+                    self._bias = float(np.clip(np.mean(residuals), -0.5, 0.5))
                 if ob is not None:
                     # v_0: the speed the last step was asked for (the measured one is
                     # noisy; fed back it makes the plan chase the noise); D is measured
@@ -352,6 +367,7 @@ class CourseRunner:
                 )
                 v_cmd = theta[1]
                 n, fell = record(st, phase.value)
+                last_step = (foot[0], theta[1]) if phase is Phase.RUN else None
                 heading += math.radians(theta[0])
                 steps_log.append({
                     "phase": phase.value, "t_s": round(t_sim, 4), "x_m": round(x0, 3),

@@ -49,12 +49,16 @@ class TransitionConfig:
       seed: the noise of those states.
       blend: the transIn step's reference blends into the clearing's (§5.3,
         :mod:`~terrain_runner.compose.blend`); False: the run's own.
+      placement_sigma: each running state's transIn starts this far (m, a normal
+        draw fixed per state) from the planner's spot: the runner's take-offs land
+        0.5 m from the plan (median, ``scripts/compose/takeoff_error.py``).
     """
 
     height: float | None = None
     starts: int = 8
     seed: int = 0
     blend: bool = True
+    placement_sigma: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -103,7 +107,9 @@ class Transition:
             SCALE["v_in"], SCALE["du"], SCALE["alpha"], SCALE["beta"],
             np.full(self.m, SCALE["a"]), np.full(len(self.clear_index), SCALE["a"]),
         ]  # fmt: skip
-        self.starts = self._running_states(cfg.starts, np.random.default_rng(cfg.seed))
+        rng = np.random.default_rng(cfg.seed)
+        self.starts = self._running_states(cfg.starts, rng)
+        self.placement = cfg.placement_sigma * rng.standard_normal(len(self.starts))
 
     @property
     def dim(self) -> int:
@@ -174,7 +180,7 @@ class Transition:
         sens = ctl.loop.sense(s, np.full(len(s), stance), ctl.loop.frame_heading, self.run_level)
         foot = s[:, 1] + sens.com[:, 0] + sens.d_stance[:, 0]
         want = OBSTACLE_X - float(self.step_model(p["v_in"])) - p["u_in"]
-        s[:, 1] += want - foot
+        s[:, 1] += want - foot + self.placement[alive]
         theta, z = self.transin_z(p["v_in"], p["dz"])
         zc = self.clear_z(p["dz_clear"])
         c_ctl, _ = self.skill.family.controller(self.h, zc, self.skill.foresight)
