@@ -76,3 +76,6 @@ compose:
   # 15 generations of 10
   in:
     generations: 15
+  # transOut (terrain-runner compose vault --phase out): 16 clearing ends a candidate
+  out:
+    problem: {starts: 16}
