@@ -1,8 +1,8 @@
 """``terrain-runner demo``: what works today, in one video, one strip and one report.
 
-Until the course runner exists (composition and the online runner need a run
-controller), the demo shows the three clearing skills that have learned
-feedback: the jump onto its 0.31 m step, the speed vault over its 0.7 m box
+The course runner (``terrain-runner run``) does not yet get across a course, so
+the demo shows what works on its own: the three clearing skills that have learned
+feedback, the jump onto its 0.31 m step, the speed vault over its 0.7 m box
 and the drop-roll off its 0.9 m ledge. Each runs from the start of its
 tracked reference (its run-up) on the course it was tracked on, under its
 committed controller (the law ``skills/SKILL/feedback.npz`` under the
