@@ -196,3 +196,45 @@ def test_learner_descends_is_seeded_and_resumes(tmp_path):
     np.testing.assert_allclose(c._es.mean, a._es.mean)
     other = TransitionLearner(_Bowl(), ComposeConfig(popsize=6, seed=3), tmp_path)
     assert not other.load_checkpoint()  # other settings: start over
+
+
+# ---- reference blending -------------------------------------------------------------
+def test_transin_blend_leaves_the_step_and_shows_the_clearing_reference_ahead():
+    """The transIn controller keeps the run's reference over the step and puts the
+    clearing reference in the foresight's look-ahead; the family's own loop is untouched."""
+    from pathlib import Path
+
+    from terrain_runner.compose.blend import transin_controller
+    from terrain_runner.compose.runner import ClearingSkill
+    from terrain_runner.parameterize.train import load_family
+    from terrain_runner.world.build import compile_scene
+    from terrain_runner.world.course import single_obstacle_course
+
+    scene = compile_scene(single_obstacle_course("jump", 0.31, x=12.0))
+    run = load_family(Path("skills/run"), nthread=1, scene=scene)
+    sk = ClearingSkill(Path("skills/jump"), scene)
+    c_ctl, _ = sk.family.controller(0.31, sk.z(0.31), sk.foresight)
+    theta = (0.0, 3.0)
+    ctl = run.controller(theta, run.guess(theta))
+    before = [v.copy() for v in ctl.loop._s_ref], ctl.loop.ref.ctrl.copy()
+    K, half, L = run.K, run.K // 2, ctl.cfg.lookahead
+    g = 12  # a transIn step from fragment 4 (stance 0) into the jump's stance 1
+    t = transin_controller(ctl, c_ctl.loop, g, half)
+    # the run's own loop is not changed
+    for v, w in zip(ctl.loop._s_ref, before[0], strict=True):
+        np.testing.assert_array_equal(v, w)
+    np.testing.assert_array_equal(ctl.loop.ref.ctrl, before[1])
+    k0 = g % K
+    p = ctl.loop.ref.F // ctl.loop.control_steps
+    # over the step: the run's reference
+    for f in range(half):
+        np.testing.assert_array_equal(t.loop.ref.ctrl[(k0 + f) % K], before[1][(k0 + f) % K])
+        np.testing.assert_array_equal(t.loop._s_ref[0][(k0 + f) * p], before[0][0][(k0 + f) * p])
+    # ahead: the clearing reference's targets and stance
+    jump_ctrl = c_ctl.loop.ref.ctrl
+    first = (k0 + half) % K
+    np.testing.assert_allclose(t.loop.ref.ctrl[first, 0], jump_ctrl[0, 0])
+    assert [t.loop.ref.stance[(k0 + half + f) % K] for f in range(L)] == list(
+        c_ctl.loop.ref.stance[:L]
+    )
+    assert not np.allclose(t.loop._s_ref[0][first * p], before[0][0][first * p])
