@@ -70,6 +70,7 @@ class RunnerConfig:
         of the course at the run family's slowest speed.
       success_height_m: a cleared obstacle leaves the pelvis at least this high
         above the ground under it.
+      w_speed: Eq. 15's w_i, the weight of a step's speed change (w_u = 1).
       step_memory: if > 0, the planner's step-length model l(v) is corrected by the
         mean error of this many of the last run steps' measured lengths (stance foot
         to stance foot). Off by default: on the jump placed at d = 30, 40, ... 100 m
@@ -84,6 +85,7 @@ class RunnerConfig:
     max_seconds: float | None = None
     success_height_m: float = 0.6
     step_memory: int = 0
+    w_speed: float = 1.0
 
 
 @dataclass
@@ -258,7 +260,10 @@ class CourseRunner:
         for n in (n0 - 1, n0, n0 + 1, n0 + 2):
             if n < 1 or int(self.run.ref.stance[(g + n * half) % self.run.K]) != sk.stance0:
                 continue  # the maneuver must start on its own stance foot
-            p = plan_speeds(D, v0, u_h=u_h, v_in=v_in, model=model, n=n, bounds=self.speed_bounds)
+            p = plan_speeds(
+                D, v0, u_h=u_h, v_in=v_in, model=model, n=n, bounds=self.speed_bounds,
+                w_v=self.cfg.w_speed,
+            )  # fmt: skip
             if best is None or p.cost < best.cost:
                 best = p
         return best, u_h, v_h
