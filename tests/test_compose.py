@@ -182,9 +182,9 @@ class _Bowl:
 
 
 def test_learner_descends_is_seeded_and_resumes(tmp_path):
-    from terrain_runner.compose.learn import ComposeConfig, TransitionLearner
+    from terrain_runner.compose.learn import SearchConfig, TransitionLearner
 
-    cfg = ComposeConfig(popsize=8, sigma0=0.5, seed=3)
+    cfg = SearchConfig.for_phase("in", {"popsize": 8, "sigma0": 0.5, "seed": 3})
     a = TransitionLearner(_Bowl(), cfg, tmp_path)
     recs = [a.step() for _ in range(12)]
     assert recs[-1]["best_f"] < 0.3 * recs[0]["best_f"]
@@ -194,7 +194,7 @@ def test_learner_descends_is_seeded_and_resumes(tmp_path):
     assert c.load_checkpoint()
     assert c.generation == 12 and np.array_equal(c.best_x, a.best_x)
     np.testing.assert_allclose(c._es.mean, a._es.mean)
-    other = TransitionLearner(_Bowl(), ComposeConfig(popsize=6, seed=3), tmp_path)
+    other = TransitionLearner(_Bowl(), SearchConfig.for_phase("in", {"popsize": 6}), tmp_path)
     assert not other.load_checkpoint()  # other settings: start over
 
 

@@ -18,13 +18,12 @@ T = Transition("skills", skill, TransitionConfig(starts=8))
 run, K, half = T.run, T.run.K, T.run.K // 2
 x = np.zeros(T.dim)
 p = T.decode(x)
-theta = (0.0, T._round(p["v_in"], 0.05))
-z = run.clip(T._run_model(np.array(theta))[0], theta)
+theta, z = T.step_z(p["v_in"])
 ctl = run.controller(theta, z)
 ctl.loop.level = T.run_level
 st = ctl.run(T.starts, half, start_fragment=K)
 s = st.boundary_states[:, half]
-ctl2 = run.controller(*T.transin_z(p["v_in"], p["dz"]))
+ctl2 = run.controller(*T.step_z(p["v_in"], p["dz"]))
 ctl2.loop.level = T.run_level
 st2 = ctl2.run(s, half, start_fragment=K + half)
 e = st2.boundary_states[st2.survived, half]

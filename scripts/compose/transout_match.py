@@ -16,8 +16,7 @@ from terrain_runner.feedback.distill import deviations
 skill = sys.argv[1]
 T = TransOut("skills", skill, TransOutConfig(starts=16, seed=1000))
 run, K = T.run, T.run.K
-theta = (0.0, T._round(T.v_end, 0.05))
-z = run.clip(T._run_model(np.array(theta))[0], theta)
+theta, z = T.step_z(T.v_end)
 print("ends", len(T.ends), "v_end", T.v_end)
 held_dev, held_sim = [], []
 for s, kdev in zip(T.ends, T.match, strict=True):

@@ -11,7 +11,6 @@ steps/s of ``terrain-runner bench`` (one thread, measured in the same process) b
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -19,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from terrain_runner.errors import InputError
-from terrain_runner.render.argtypes import even_size, positive
+from terrain_runner.render.argtypes import even_size, positive, prepare_outputs
 
 #: Frames in the strip.
 STRIP_TILES = 10
@@ -49,18 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _outputs(args: argparse.Namespace) -> str | None:
-    if not args.video and not args.json:
-        raise InputError("run", "nothing to do: give --video OUT.mp4 and/or --json OUT.json")
-    strip = args.strip
-    if args.video and strip is None:
-        strip = os.path.splitext(args.video)[0] + ".png"
-    for out in (args.video, strip, args.json):
-        if out:
-            try:
-                os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-            except OSError as e:
-                raise InputError(out, f"cannot write here: {e.strerror}") from None
-    return strip
+    return prepare_outputs("run", args.video, args.strip, args.json)
 
 
 def _skills_dir(path: str) -> Path:

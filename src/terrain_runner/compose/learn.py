@@ -39,49 +39,34 @@ CHECKPOINT, ARTIFACT = FILES["in"]
 __all__ = ["load_transition"]
 
 
-@dataclass(frozen=True)
-class ComposeConfig:
-    """CMA-ES settings of the transIn search (the recipe's ``compose:`` section)."""
-
-    problem: TransitionConfig = TransitionConfig()
-    popsize: int = 10
-    sigma0: float = 1.0
-    generations: int = 25
-    validation_starts: int = 24
-    seed: int = 0
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["problem"] = self.problem.to_dict()
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict | None) -> ComposeConfig:
-        d = dict(d or {})
-        problem = TransitionConfig(**dict(d.pop("problem", {}) or {}))
-        return cls(problem=problem, **d)
+#: phase -> (its problem's settings, the search's defaults)
+PHASES = {
+    "in": (TransitionConfig, {"popsize": 10, "generations": 25, "validation_starts": 24}),
+    "out": (TransOutConfig, {"popsize": 8, "generations": 15, "validation_starts": 16}),
+}
 
 
 @dataclass(frozen=True)
-class TransOutLearnConfig:
-    """CMA-ES settings of the transOut search (the recipe's ``compose: {out: ...}``)."""
+class SearchConfig:
+    """CMA-ES settings of one transition search (the recipe's ``compose: {in: ...}`` or
+    ``{out: ...}``), with its problem's settings."""
 
-    problem: TransOutConfig = TransOutConfig()
-    popsize: int = 8
+    problem: TransitionConfig | TransOutConfig
+    popsize: int
+    generations: int
+    validation_starts: int
     sigma0: float = 1.0
-    generations: int = 15
-    validation_starts: int = 16
     seed: int = 0
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["problem"] = self.problem.to_dict()
-        return d
+        return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict | None) -> TransOutLearnConfig:
-        d = dict(d or {})
-        problem = TransOutConfig(**dict(d.pop("problem", {}) or {}))
+    def for_phase(cls, phase: str, d: dict | None = None) -> SearchConfig:
+        """The settings of ``phase`` ("in" or "out"): its defaults, updated by ``d``."""
+        problem_cls, defaults = PHASES[phase]
+        d = {**defaults, **dict(d or {})}
+        problem = problem_cls(**dict(d.pop("problem", None) or {}))
         return cls(problem=problem, **d)
 
 
@@ -253,11 +238,9 @@ def run(args: argparse.Namespace) -> int:
 
     section = dict(recipe.compose or {})
     phase = args.phase
-    cfg_cls, problem_cls = (
-        (ComposeConfig, Transition) if phase == "in" else (TransOutLearnConfig, TransOut)
-    )
+    problem_cls = Transition if phase == "in" else TransOut
     try:
-        cfg = cfg_cls.from_dict(section.get(phase))
+        cfg = SearchConfig.for_phase(phase, section.get(phase))
     except TypeError as e:
         raise InputError(folder / "recipe.yaml", f"compose: {phase}: {e}") from None
     gens = args.generations or cfg.generations

@@ -110,6 +110,16 @@ def run_speed_bounds(thetas: np.ndarray, validation: np.ndarray, accept: float):
     return (max(float(v.min()), MIN_RUN_SPEED), float(v.max()))
 
 
+def offset_z(run, z: np.ndarray, dz: np.ndarray, theta) -> np.ndarray:
+    """A run family's z at θ with a learned step's offsets ``dz`` = (α, β, â...): the
+    same â on both stances (:mod:`.transition`)."""
+    z = np.array(z, float)
+    z[-2:] += dz[:2]
+    z[: run.m] += dz[2:]
+    z[run.m : 2 * run.m] += dz[2:]
+    return run.clip(z, theta)
+
+
 def _round(x: float, q: float) -> float:
     return round(round(x / q) * q, 6)
 
@@ -222,11 +232,7 @@ class CourseRunner:
         theta = (_round(theta[0], TURN_QUANTUM), _round(theta[1], SPEED_QUANTUM))
         z = run.clip(self._run_model(np.array(theta))[0], theta)
         if dz is not None:
-            z = z.copy()
-            z[-2:] += dz[:2]
-            z[: run.m] += dz[2:]
-            z[run.m : 2 * run.m] += dz[2:]
-            z = run.clip(z, theta)
+            z = offset_z(run, z, dz, theta)
         ctl = run.controller(theta, z)
         loop = ctl.loop
         loop.level = level

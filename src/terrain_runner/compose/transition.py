@@ -39,6 +39,31 @@ SCALE = {"v_in": 0.3, "du": 0.2, "alpha": 0.05, "beta": 0.05, "a": 0.1}
 OBSTACLE_X = 12.0
 
 
+class _RunSteps:
+    """The run family on a problem's scene, and its z at θ = (0°, v) (the paper enters
+    and leaves a maneuver running straight, §5.1), with a learned step's offsets."""
+
+    def _load_run(self, skills_dir: Path, scene) -> None:
+        from terrain_runner.compose.runner import run_speed_bounds
+        from terrain_runner.parameterize.continuation import plane_rbf
+        from terrain_runner.parameterize.train import family_model, load_family
+
+        self.run = run = load_family(skills_dir / "run", nthread=1, scene=scene)
+        th, Z, val = family_model(skills_dir / "run", run.dim)
+        self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
+        self.speed_bounds = run_speed_bounds(th, val, run.cfg.accept)
+        self.m = run.m
+
+    def step_z(self, v: float, dz: np.ndarray | None = None) -> tuple[tuple, np.ndarray]:
+        """(θ, z) of a straight run step at ``v``; with ``dz``, the step's offsets."""
+        from terrain_runner.compose.runner import SPEED_QUANTUM, _round, offset_z
+
+        run = self.run
+        theta = (0.0, _round(v, SPEED_QUANTUM))
+        z = run.clip(self._run_model(np.array(theta))[0], theta)
+        return theta, (z if dz is None else offset_z(run, z, dz, theta))
+
+
 @dataclass(frozen=True)
 class TransitionConfig:
     """A transIn problem's settings (the recipe's ``compose:`` section).
@@ -64,20 +89,18 @@ class TransitionConfig:
         return asdict(self)
 
 
-class Transition:
+class Transition(_RunSteps):
     """The transIn problem of one skill at one height (module docstring)."""
 
     def __init__(self, skills_dir: Path, skill: str, cfg: TransitionConfig | None = None):
-        from terrain_runner.compose.runner import ClearingSkill, _round, run_speed_bounds
-        from terrain_runner.parameterize.continuation import plane_rbf
-        from terrain_runner.parameterize.train import family_model, load_family
+        from terrain_runner.compose.runner import ClearingSkill
+        from terrain_runner.parameterize.train import load_family
         from terrain_runner.plan.speed import StepLengthModel
         from terrain_runner.world.build import compile_scene
         from terrain_runner.world.course import single_obstacle_course
 
         self.cfg = cfg = cfg or TransitionConfig()
         skills_dir = Path(skills_dir)
-        self._round = _round
         # the skill's clip height, from its family (loaded once on its own scene first)
         h = cfg.height
         if h is None:
@@ -85,16 +108,12 @@ class Transition:
         self.h = float(h)
         self.course = single_obstacle_course(skill, self.h, x=OBSTACLE_X)
         self.scene = compile_scene(self.course)
-        self.run = run = load_family(skills_dir / "run", nthread=1, scene=self.scene)
-        th, Z, val = family_model(skills_dir / "run", run.dim)
-        self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
-        self.speed_bounds = run_speed_bounds(th, val, run.cfg.accept)
+        self._load_run(skills_dir, self.scene)
         self.step_model = StepLengthModel.from_skill(skills_dir / "run")
         self.skill = ClearingSkill(skills_dir / skill, self.scene)
         self.u_h, self.v_h = self.skill.uv(self.h)
         self.run_level = self.course.ground_height(0.0)
         self.clear_level = 0.0  # the skill's own world: a drop lands on z = 0
-        self.m = run.m
         fam = self.skill.family
         #: the clearing z's entries M'_h moves: its last knot's â_h (the landing half)
         self.clear_index = np.arange((fam.cfg.knots - 1) * fam.m, fam.cfg.knots * fam.m)
@@ -118,8 +137,7 @@ class Transition:
     def _running_states(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Noisy run starts after two steps at the clip's speed (fragment K, stance 1)."""
         run = self.run
-        theta = (0.0, self._round(run.c_v, 0.05))
-        z = run.clip(self._run_model(np.array(theta))[0], theta)
+        theta, z = self.step_z(run.c_v)
         ctl = run.controller(theta, z)
         ctl.loop.level = self.run_level
         s = run.noisy_starts(n, rng)
@@ -145,14 +163,6 @@ class Transition:
         """The clearing member's z with M'_h's offsets (Eq. 13's affine part)."""
         return self.skill.family.clip(self.skill.z(self.h) + dz_clear)
 
-    def transin_z(self, v_in: float, dz: np.ndarray) -> tuple[tuple, np.ndarray]:
-        run = self.run
-        theta = (0.0, self._round(v_in, 0.05))
-        z = run.clip(self._run_model(np.array(theta))[0], theta).copy()
-        z[-2:] += dz[:2]
-        z[: run.m] += dz[2:]
-        return theta, run.clip(z, theta)
-
     # ---- one candidate ----------------------------------------------------------
     def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(b,)`` Eq. 10 costs and successes of candidate ``x`` over the running states."""
@@ -161,8 +171,7 @@ class Transition:
 
         p = self.decode(x)
         run, K, half = self.run, self.run.K, self.run.K // 2
-        theta_in = (0.0, self._round(p["v_in"], 0.05))
-        z_in = run.clip(self._run_model(np.array(theta_in))[0], theta_in)
+        theta_in, z_in = self.step_z(p["v_in"])
         # one step at θ_in
         ctl = run.controller(theta_in, z_in)
         ctl.loop.level = self.run_level
@@ -181,7 +190,7 @@ class Transition:
         foot = s[:, 1] + sens.com[:, 0] + sens.d_stance[:, 0]
         want = OBSTACLE_X - float(self.step_model(p["v_in"])) - p["u_in"]
         s[:, 1] += want - foot + self.placement[alive]
-        theta, z = self.transin_z(p["v_in"], p["dz"])
+        theta, z = self.step_z(p["v_in"], p["dz"])
         zc = self.clear_z(p["dz_clear"])
         c_ctl, _ = self.skill.family.controller(self.h, zc, self.skill.foresight)
         c_ctl.loop.level = self.clear_level
@@ -222,7 +231,7 @@ class TransOutConfig:
         return asdict(self)
 
 
-class TransOut:
+class TransOut(_RunSteps):
     """The transOut of one skill (§5.2): from the clearing's end back to the run.
 
     The segment runs the run family from the run reference's fragment that the
@@ -236,13 +245,10 @@ class TransOut:
     """
 
     def __init__(self, skills_dir: Path, skill: str, cfg: TransOutConfig | None = None):
-        from terrain_runner.compose.runner import ClearingSkill, _round, run_speed_bounds
-        from terrain_runner.parameterize.continuation import plane_rbf
-        from terrain_runner.parameterize.train import family_model, load_family
+        from terrain_runner.compose.runner import ClearingSkill
 
         self.cfg = cfg = cfg or TransOutConfig()
         skills_dir = Path(skills_dir)
-        self._round = _round
         sk = ClearingSkill(skills_dir / skill, None)
         fam = sk.family
         self.h = float(fam.h0)
@@ -254,11 +260,8 @@ class TransOut:
         )  # fmt: skip
         self.ends = st.boundary_states[ok, -1]
         self.clear_success = float(ok.mean())
-        self.run = run = load_family(skills_dir / "run", nthread=1, scene=self.scene)
-        th, Z, val = family_model(skills_dir / "run", run.dim)
-        self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
-        self.speed_bounds = run_speed_bounds(th, val, run.cfg.accept)
-        self.m = run.m
+        self._load_run(skills_dir, self.scene)
+        run = self.run
         self.names = ["v_out", "alpha", "beta"] + [f"a[{i}]" for i in range(self.m)]
         self.scale = np.r_[
             SCALE["v_in"], SCALE["alpha"], SCALE["beta"], np.full(self.m, SCALE["a"])
@@ -285,23 +288,14 @@ class TransOut:
         lo, hi = self.speed_bounds
         return {"v_out": float(np.clip(self.v_end + x[0], lo, hi)), "dz": x[1:]}
 
-    def segment_z(self, v: float, dz: np.ndarray) -> tuple[tuple, np.ndarray]:
-        run = self.run
-        theta = (0.0, self._round(v, 0.05))
-        z = run.clip(self._run_model(np.array(theta))[0], theta).copy()
-        z[-2:] += dz[:2]
-        z[: run.m] += dz[2:]
-        return theta, run.clip(z, theta)
-
     def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(b,)`` costs and whether each run held, over the clearing's end states."""
         from terrain_runner.feedback.distill import deviations
 
         p = self.decode(x)
         run, K, half = self.run, self.run.K, self.run.K // 2
-        theta, z = self.segment_z(p["v_out"], p["dz"])
-        theta0 = (0.0, self._round(p["v_out"], 0.05))
-        z0 = run.clip(self._run_model(np.array(theta0))[0], theta0)
+        theta, z = self.step_z(p["v_out"], p["dz"])
+        theta0, z0 = self.step_z(p["v_out"])
         b = len(self.ends)
         cost, held = np.zeros(b), np.zeros(b, bool)
         T = self.cfg.cycles * K * run.ref.F * run.ref.dt

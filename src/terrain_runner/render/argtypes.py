@@ -45,3 +45,27 @@ def non_negative(text: str) -> float:
     if not v >= 0:
         raise argparse.ArgumentTypeError(f"must be 0 or more, got {v}")
     return v
+
+
+def prepare_outputs(command: str, video: str | None, strip: str | None, json_path: str | None):
+    """Check a command's outputs and make their folders: the strip's path (default: the
+    video's with ``.png``), or None without a video.
+
+    Raises:
+      InputError: neither a video nor a report was asked for, or a folder cannot be made.
+    """
+    import os
+
+    from terrain_runner.errors import InputError
+
+    if not video and not json_path:
+        raise InputError(command, "nothing to do: give --video OUT.mp4 and/or --json OUT.json")
+    if video and strip is None:
+        strip = os.path.splitext(video)[0] + ".png"
+    for out in (video, strip, json_path):
+        if out:
+            try:
+                os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+            except OSError as e:
+                raise InputError(out, f"cannot write here: {e.strerror}") from None
+    return strip if video else None

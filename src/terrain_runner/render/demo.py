@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from terrain_runner.errors import InputError
-from terrain_runner.render.argtypes import even_size, non_negative, positive
+from terrain_runner.render.argtypes import even_size, non_negative, positive, prepare_outputs
 from terrain_runner.render.video import (
     SceneRenderer,
     TrackingCamera,
@@ -326,18 +326,7 @@ def _skill_folder(name: str) -> Path:
 
 
 def _outputs(args: argparse.Namespace) -> str | None:
-    if not args.video and not args.json:
-        raise InputError("demo", "nothing to do: give --video OUT.mp4 and/or --json OUT.json")
-    strip = args.strip
-    if args.video and strip is None:
-        strip = os.path.splitext(args.video)[0] + ".png"
-    for out in (args.video, strip, args.json):
-        if out:
-            try:
-                os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-            except OSError as e:
-                raise InputError(out, f"cannot write here: {e.strerror}") from None
-    return strip
+    return prepare_outputs("demo", args.video, args.strip, args.json)
 
 
 def run(args: argparse.Namespace) -> int:
