@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     for o in rep.obstacles:
         print(
             f"{o.type} {o.height:g} m at x {o.x:g} ({o.skill}"
-            f"{'' if o.in_range else ', beyond its family'}): "
+            f"{ {True: '', False: ', beyond its family', None: ', family range not measured'}[o.in_range] }): "
             f"{'cleared' if o.success else 'failed: ' + (o.reason or '')}",
             file=sys.stderr,
         )

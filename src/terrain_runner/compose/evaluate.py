@@ -82,14 +82,14 @@ def robustness(
 
 
 def held_ranges(skills_dir: Path) -> dict[str, tuple[float, float]]:
-    """Each clearing skill's heights for random courses: what its family holds, else its
-    own clip's height alone."""
+    """Each clearing skill's heights for random courses: what its family holds, else (it
+    holds none, or it was not measured) its own clip's height alone."""
     from terrain_runner.compose.runner import ClearingSkill
 
     out = {}
     for s in CLEARING_SKILLS:
         held = ClearingSkill.read_held(Path(skills_dir) / s)
-        out[s] = held if held is not None else (_h0(Path(skills_dir) / s),) * 2
+        out[s] = held if held else (_h0(Path(skills_dir) / s),) * 2
     return out
 
 

@@ -33,7 +33,9 @@ class ObstacleReport:
       index: its place in the course's list (from 0).
       type: step, vault or ledge; skill: the skill that clears it.
       x: where the skill happens (m): a step's riser, a box's near face, a ledge's edge.
-      height: its height (m); in_range: within the heights the skill's family holds.
+      height: its height (m); in_range: within the heights the skill's family holds
+        (``evaluate --stage parameterize``'s reach in its skill.json; None where
+        that was not recorded).
       planned_takeoff_distance: the stance foot's distance before x (m) at the
         clearing maneuver's start that the planner aimed for: u_h of the family
         member, or u_in of the skill's learned transIn.
@@ -51,7 +53,7 @@ class ObstacleReport:
     skill: str
     x: float
     height: float
-    in_range: bool
+    in_range: bool | None
     planned_takeoff_distance: float | None = None
     actual_takeoff_distance: float | None = None
     planned_takeoff_speed: float | None = None

@@ -154,16 +154,24 @@ class ClearingSkill:
     @staticmethod
     def read_held(folder: Path) -> tuple[float, float] | None:
         """The heights the family holds at its point success (``evaluate --stage
-        parameterize``'s reach), or None where it holds none or was not measured."""
+        parameterize``'s reach); ``()`` where it holds none, not even its own clip's
+        height; None where that was not measured."""
         from terrain_runner.tracking import artifact
 
         metrics = artifact.read_skill_json(folder)["stages"]["parameterize"].get("metrics", {})
-        reach = metrics.get("reach", {})
-        lo, hi = reach.get("lowest_ok_from_h0"), reach.get("highest_ok_from_h0")
-        return None if lo is None or hi is None else (float(lo), float(hi))
+        if "reach" not in metrics:
+            return None
+        lo, hi = (
+            metrics["reach"].get("lowest_ok_from_h0"),
+            metrics["reach"].get("highest_ok_from_h0"),
+        )
+        return () if lo is None or hi is None else (float(lo), float(hi))
 
-    def holds(self, h: float) -> bool:
-        return self.held is not None and self.held[0] - 1e-9 <= h <= self.held[1] + 1e-9
+    def holds(self, h: float) -> bool | None:
+        """Whether its family holds height ``h``; None where that was not measured."""
+        if self.held is None:
+            return None
+        return bool(self.held) and self.held[0] - 1e-9 <= h <= self.held[1] + 1e-9
 
     def z(self, h: float) -> np.ndarray:
         return self.family.clip(self._model(h)[0])
@@ -354,7 +362,9 @@ class CourseRunner:
                     v_step = float(plan.speeds[0]) if plan is not None else v_meas
                     line = ApproachLine((ob.x, ob.y), math.radians(ob.yaw))
                 else:
-                    plan, v_step = None, run.c_v  # nothing to plan for: the clip's own speed
+                    # nothing ahead: Eq. 15 keeps only its speed-change terms, so the
+                    # speed stays (at the clip's own speed from the start)
+                    plan, v_step = None, v_cmd
                     line = ApproachLine((0.0, 0.0), 0.0)
                 # where the runner is: the pelvis's mean over the last step, not its
                 # sway at the step's end (which alternates with the stance foot)
