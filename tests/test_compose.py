@@ -243,4 +243,5 @@ def test_transin_blend_leaves_the_step_and_shows_the_clearing_reference_ahead():
 def test_evaluate_courses_and_compose_reject_bad_input(capsys, tmp_path):
     assert "--count" in _error(capsys, "evaluate", "courses", "--count", "0")
     assert "skill.json" in _error(capsys, "compose", str(tmp_path))
+    assert "clearing skill" in _error(capsys, "compose", "run")
     assert "--step" in _error(capsys, "evaluate", "jump", "--stage", "compose", "--step", "0")

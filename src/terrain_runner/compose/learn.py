@@ -234,6 +234,10 @@ def run(args: argparse.Namespace) -> int:
     if not (folder / "skill.json").is_file():
         raise InputError(folder, "no skill folder here (expected skill.json)")
     recipe = load_recipe(folder / "recipe.yaml")
+    if recipe.skill not in ("jump", "vault", "drop-roll"):
+        raise InputError(
+            folder, f"compose learns a clearing skill's transitions, not {recipe.skill!r}"
+        )
     from terrain_runner.compose.transition import Transition, TransOut
 
     section = dict(recipe.compose or {})
