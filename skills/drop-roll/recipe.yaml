@@ -94,6 +94,9 @@ compose:
   # generation of 10 candidates x 8 running states about 100 s, so 12 generations
   in:
     generations: 12
-  # transOut (terrain-runner compose drop-roll --phase out): 16 clearing ends a candidate
+  # transOut (terrain-runner compose drop-roll --phase out), second round: the clearing
+  # ends of 32 perturbed running states through the learned transIn (from_runs), as the
+  # runner meets them; checked on 32 more
   out:
-    problem: {starts: 16}
+    problem: {starts: 32, from_runs: true}
+    validation_starts: 32

@@ -207,6 +207,8 @@ class Transition(_RunSteps):
         task = ClearingTask(self.skill.family.skill, c_ctl.loop)
         c, _ = task(st3.episode())
         good, self.last_check = task.check(st3.episode())
+        #: the clearing's end states that passed the task check (for a transOut search)
+        self.last_ends = st3.boundary_states[good, -1]
         cost[ids] = c
         ok[ids] = good
         return cost, ok
@@ -221,11 +223,17 @@ class TransOutConfig:
         its task check) the transOut is scored from.
       cycles: run cycles after the transOut segment that the run must hold.
       seed: the noise of those starts.
+      from_runs: the clearing ends come instead from ``starts`` perturbed running
+        states through the skill's transIn (its learned one where there is one,
+        the placement off by ``entry_placement_sigma``, as in the runner): the
+        paper's second round, from the states composition really meets (§5.2).
     """
 
     starts: int = 8
     cycles: int = 2
     seed: int = 0
+    from_runs: bool = False
+    entry_placement_sigma: float = 0.4
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -249,17 +257,35 @@ class TransOut(_RunSteps):
 
         self.cfg = cfg = cfg or TransOutConfig()
         skills_dir = Path(skills_dir)
-        sk = ClearingSkill(skills_dir / skill, None)
-        fam = sk.family
-        self.h = float(fam.h0)
-        self.scene = fam.model_at(self.h)
-        self.landing = float(fam.course.landing_height(0))
-        ok, st = fam.run_foresight(
-            self.h, sk.z(self.h), fam.noisy_starts(cfg.starts, np.random.default_rng(cfg.seed)),
-            sk.foresight,
-        )  # fmt: skip
-        self.ends = st.boundary_states[ok, -1]
-        self.clear_success = float(ok.mean())
+        if cfg.from_runs:
+            from terrain_runner.compose.artifact import load_transition
+
+            tr = Transition(
+                skills_dir, skill,
+                TransitionConfig(
+                    starts=cfg.starts, seed=cfg.seed, placement_sigma=cfg.entry_placement_sigma
+                ),
+            )  # fmt: skip
+            learned = load_transition(skills_dir / skill, "in")
+            x = np.zeros(tr.dim)
+            if learned is not None and len(learned["x"]) == tr.dim:
+                x = learned["x"]
+            _, ok = tr.evaluate(x)
+            self.h, self.scene = tr.h, tr.scene
+            self.landing = float(tr.course.landing_height(0))
+            self.ends = tr.last_ends
+        else:
+            sk = ClearingSkill(skills_dir / skill, None)
+            fam = sk.family
+            self.h = float(fam.h0)
+            self.scene = fam.model_at(self.h)
+            self.landing = float(fam.course.landing_height(0))
+            ok, st = fam.run_foresight(
+                self.h, sk.z(self.h),
+                fam.noisy_starts(cfg.starts, np.random.default_rng(cfg.seed)), sk.foresight,
+            )  # fmt: skip
+            self.ends = st.boundary_states[ok, -1]
+        self.clear_success = float(np.mean(ok))
         self._load_run(skills_dir, self.scene)
         run = self.run
         self.names = ["v_out", "alpha", "beta"] + [f"a[{i}]" for i in range(self.m)]
