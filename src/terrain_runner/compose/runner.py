@@ -327,6 +327,7 @@ class CourseRunner:
         pending: ObstacleReport | None = None
         residuals: list[float] = []
         last_step = None
+        ahead = None  # (fragment, stance foot, plan) made at the end of the last phase
         self._bias = 0.0
 
         where = state[1:3].copy()
@@ -350,7 +351,12 @@ class CourseRunner:
             # ---- choose θ for a running step ----
             if phase in (Phase.RUN, Phase.TRANS_IN):
                 stance = int(run.ref.stance[g % K])
-                foot, _ = self.stance_foot(state, stance, heading, level)
+                if ahead is not None and ahead[0] == g:  # planned when the last phase ended
+                    _, foot, planned = ahead
+                else:
+                    foot, _ = self.stance_foot(state, stance, heading, level)
+                    planned = None
+                ahead = None
                 if last_step is not None and cfg.step_memory > 0:  # its length against l(v)
                     residuals.append(foot[0] - last_step[0] - float(self.step_model(last_step[1])))
                     del residuals[: -cfg.step_memory]
@@ -358,7 +364,7 @@ class CourseRunner:
                 if ob is not None:
                     # v_0: the speed the last step was asked for (the measured one is
                     # noisy; fed back it makes the plan chase the noise); D is measured
-                    plan, u_h, v_h = self._plan(foot, v_cmd, g, nxt, heading)
+                    plan, u_h, v_h = planned or self._plan(foot, v_cmd, g, nxt, heading)
                     v_step = float(plan.speeds[0]) if plan is not None else v_meas
                     line = ApproachLine((ob.x, ob.y), math.radians(ob.yaw))
                 else:
@@ -468,12 +474,14 @@ class CourseRunner:
                 if pending is not None:
                     pending.reason = f"fell in {phase.value}"
             x = float(state[1])
-            if not fell and ob is not None and phase in (Phase.RUN, Phase.TRANS_OUT):
+            plan_n = 0
+            if not fell and nxt < len(course.obstacles) and phase in (Phase.RUN, Phase.TRANS_OUT):
+                # the plan the next step starts from: the machine's n is its n
                 stance = int(run.ref.stance[g % K])
                 foot, _ = self.stance_foot(state, stance, heading, level)
-                p, _, _ = self._plan(foot, v_meas, g, nxt, heading) if nxt < len(
-                    course.obstacles) else (None, 0, 0)  # fmt: skip
-                plan_n = 0 if p is None else p.n
+                planned = self._plan(foot, v_cmd, g, nxt, heading)
+                ahead = (g, foot, planned)
+                plan_n = 0 if planned[0] is None else planned[0].n
             view = View(
                 fell=fell,
                 passed_end=x >= course.length,
