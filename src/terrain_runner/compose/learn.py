@@ -32,11 +32,10 @@ import mujoco
 import numpy as np
 
 from terrain_runner import __version__
-from terrain_runner.compose.artifact import FILES, FORMAT_VERSION, load_transition
+from terrain_runner.compose.artifact import FILES, FORMAT_VERSION
 from terrain_runner.compose.transition import TransitionConfig, TransOutConfig
 
-CHECKPOINT, ARTIFACT = FILES["in"]
-__all__ = ["load_transition"]
+CHECKPOINT = FILES["in"][0]
 
 
 #: phase -> (its problem's settings, the search's defaults)
