@@ -328,6 +328,7 @@ class CourseRunner:
         residuals: list[float] = []
         last_step = None
         ahead = None  # (fragment, stance foot, plan) made at the end of the last phase
+        clear_ctl = None  # the clearing controller the transIn step blended into
         self._bias = 0.0
 
         where = state[1:3].copy()
@@ -384,11 +385,12 @@ class CourseRunner:
                     t = sk.transin(ob.height)
                     if t is not None:
                         v_step, dz = float(t["v_in"]), t["dz"]
+                    # the clearing controller, built once for the blend and the clear
+                    clear_ctl, _ = sk.family.controller(
+                        ob.height, self._clear_z(sk, ob.height), sk.foresight
+                    )
                     if t is None or bool(t.get("blend", True)):
-                        c_ctl, _ = sk.family.controller(
-                            ob.height, self._clear_z(sk, ob.height), sk.foresight
-                        )
-                        into = c_ctl.loop
+                        into = clear_ctl.loop
                 st, loop, theta = self._run_steps(
                     state, g, (math.degrees(phi), v_step), half, level, heading, dz, into
                 )
@@ -419,7 +421,9 @@ class CourseRunner:
                 pending.planned_takeoff_distance, pending.planned_takeoff_speed = u_h, v_h
                 pending.actual_takeoff_distance = ob.x - foot[0]
                 pending.actual_takeoff_speed = v_now
-                ctl, _ = sk.family.controller(ob.height, z, sk.foresight)
+                ctl, clear_ctl = clear_ctl, None  # built for the transIn step
+                if ctl is None:
+                    ctl, _ = sk.family.controller(ob.height, z, sk.foresight)
                 ctl.loop.level = self.clear_level(nxt)
                 st = ctl.run(state[None], ctl.loop.ref.K, record_steps=True)
                 n, fell = record(st, f"clear {ob.skill}")
@@ -511,11 +515,19 @@ class CourseRunner:
             controllers={
                 "run": "the run family (skills/run/family.npz) under its foresight, θ = (ϕ, v) "
                 f"from Eq. 7; speeds {self.speed_bounds[0]:g}-{self.speed_bounds[1]:g} m/s",
-                "transIn": "the run family's last step at v_in (no learned θ_in, M'_θin)",
-                "clear": "each skill's height family member under its recipe's foresight "
-                "(no composition-learned M'_h)",
-                "transOut": "the run family from its best-matching fragment (no S_θout, Eq. 14)",
-                "blending": "none (§5.3 not built)",
+                "transIn": "the run family's last step at v_in, its foresight looking into the "
+                "clearing reference (§5.3); the learned θ_in, u_in and step offsets where used",
+                "clear": "the skill's height family member under its recipe's foresight, with "
+                "the learned M'_h offsets where used",
+                "transOut": "the run family from its best-matching fragment, with the learned "
+                "θ_out and offsets where used (no S_θout, Eq. 14)",
+                "learned_used": {
+                    f"{ob.skill} {ob.height:g} m": {
+                        "transIn": self.skill(ob.skill).transin(ob.height) is not None,
+                        "transOut": self.skill(ob.skill).transin(ob.height, "out") is not None,
+                    }
+                    for ob in course.obstacles
+                },
             },
         )
         return Crossing(report=report, dt=dt, qpos=np.concatenate(q_all, 0), phases=phases)
