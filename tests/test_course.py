@@ -432,3 +432,14 @@ def test_single_obstacle_course_height():
     d = single_obstacle_course("drop-roll", 1.0)
     assert d.start_height == 1.0 and d.ground_height(0.0) == 1.0 and d.ground_height(16.0) == 0.0
     assert flat_course() == get_course("flat")
+
+
+def test_exponent_numbers_are_numbers(tmp_path):
+    """YAML 1.1 reads ``1e12`` and ``2e1`` as text; the course takes them as the numbers they
+    are, and still refuses a length that is too long."""
+    ok = load_course(write(tmp_path, GOOD_HEAD.lstrip("\n") + "length: 2e1\n"))
+    assert ok.length == 20.0
+    err = load_error(tmp_path, GOOD_HEAD.lstrip("\n") + "length: 1e12\n")
+    assert "length must be at most" in str(err) and "1e+12" in str(err)
+    err = load_error(tmp_path, GOOD_HEAD.lstrip("\n") + "length: 1e1x\n")
+    assert "length must be a number (m), got '1e1x'" in str(err)

@@ -105,6 +105,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="courses: folder of the skill folders (default: skills)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    from terrain_runner import parallel
+
+    parallel.add_arguments(p)
     p.add_argument(
         "--noise-scale",
         type=float,

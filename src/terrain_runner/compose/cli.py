@@ -44,6 +44,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--width", type=even_size, default=640, help="frame width (default 640)")
     p.add_argument("--height", type=even_size, default=360, help="frame height (default 360)")
     p.add_argument("--no-bench", action="store_true", help="skip the physics-only bench")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="simulation threads for the foresight's candidates (default 1); with N > 1 the "
+        "course is also crossed on one thread, and the report gives both real-time factors",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -114,6 +122,35 @@ def render_crossing(crossing, course, video_path: str, strip_path: str, *, fps, 
     write_png(strip_path, label(compose_strip(tiles, crop=0.6), title, scale=1.2))
 
 
+#: report keys that are timings, not the outcome
+TIMING_KEYS = ("wall_seconds", "realtime_factor", "physics_steps_per_wall_s", "threads",
+               "one_thread", "bench_steps_per_s")  # fmt: skip
+
+
+def one_thread_check(course, cfg, crossing, *, quiet: bool = False) -> dict:
+    """The same course crossed on one thread: its timing beside the threaded one, and
+    whether its outcome (report, timings aside, and every pose) was the same."""
+    import dataclasses
+
+    from terrain_runner.compose.runner import CourseRunner
+
+    if not quiet:
+        print("crossing again on one thread, for the real-time factor", file=sys.stderr)
+    one = CourseRunner(course, dataclasses.replace(cfg, threads=1)).cross()
+    a, b = crossing.report.to_dict(), one.report.to_dict()
+    for d in (a, b):
+        for k in TIMING_KEYS:
+            d.pop(k, None)
+    same = a == b and np.array_equal(crossing.qpos, one.qpos, equal_nan=True)
+    rtf = crossing.report.realtime_factor
+    return {
+        "wall_seconds": one.report.wall_seconds,
+        "realtime_factor": one.report.realtime_factor,
+        "speedup": None if not one.report.realtime_factor else rtf / one.report.realtime_factor,
+        "same_outcome": bool(same),
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -122,7 +159,9 @@ def run(args: argparse.Namespace) -> int:
 
     strip_path = _outputs(args)
     course = get_course(args.course)
-    cfg = RunnerConfig(skills_dir=_skills_dir(args.skills_dir))
+    if args.threads < 1:
+        raise InputError("--threads", f"expected at least 1 thread, got {args.threads}")
+    cfg = RunnerConfig(skills_dir=_skills_dir(args.skills_dir), threads=args.threads)
     runner = CourseRunner(course, cfg)
     bar = tqdm(
         total=round(course.length, 1), unit="m", desc=f"run {course.name}",
@@ -137,6 +176,9 @@ def run(args: argparse.Namespace) -> int:
     crossing = runner.cross(progress=progress)
     bar.close()
     rep = crossing.report
+    rep.threads = args.threads
+    if args.threads > 1:
+        rep.one_thread = one_thread_check(course, cfg, crossing, quiet=args.quiet)
     if not args.no_bench:
         from terrain_runner.sim.bench import measure
 
@@ -161,6 +203,13 @@ def run(args: argparse.Namespace) -> int:
         ),
         file=sys.stderr,
     )
+    if rep.one_thread is not None:
+        o = rep.one_thread
+        print(
+            f"{args.threads} threads: {rtf:.1f}x real time; 1 thread: {o['realtime_factor']:.1f}x "
+            f"({o['speedup']:.2f}x faster on {args.threads}); same outcome: {o['same_outcome']}",
+            file=sys.stderr,
+        )
     if args.video:
         t0 = time.perf_counter()
         render_crossing(

@@ -35,33 +35,50 @@ def start_distances(step: float, lo: float = START_RANGE[0], hi: float = START_R
     return lo + step * np.arange(n)
 
 
-def robustness(
-    skill: str, step: float, skills_dir: Path, *, height: float | None = None, progress=None
-) -> dict:
-    """The §7 robustness test of one clearing skill's composition (module docstring), at
-    ``height`` (m; None: the skill's default, the height of its own clip)."""
+def robustness_start(skill: str, height: float, d: float, skills_dir: str, threads: int = 1):
+    """One start of the §7 test (a task of :func:`robustness`): the runner from x = 0 to
+    ``skill``'s obstacle of ``height`` at x = ``d``; its row of the report."""
     from terrain_runner.compose.runner import CourseRunner, RunnerConfig
     from terrain_runner.world.course import single_obstacle_course
 
-    h = _h0(Path(skills_dir) / skill) if height is None else float(height)
-    cfg = RunnerConfig(skills_dir=skills_dir)
+    cfg = RunnerConfig(skills_dir=Path(skills_dir), threads=threads)
+    rep = CourseRunner(single_obstacle_course(skill, height, x=float(d)), cfg).cross().report
+    o = rep.obstacles[0].to_dict()
+    return {
+        "start_distance_m": round(float(d), 4), "success": rep.obstacles[0].success,
+        "reason": rep.obstacles[0].reason,
+        "planned_takeoff_distance": o["planned_takeoff_distance"],
+        "actual_takeoff_distance": o["actual_takeoff_distance"],
+        "planned_takeoff_speed": o["planned_takeoff_speed"],
+        "actual_takeoff_speed": o["actual_takeoff_speed"],
+        "realtime_factor": rep.realtime_factor,
+        "fall": rep.to_dict()["fall"],
+    }  # fmt: skip
+
+
+def robustness(
+    skill: str, step: float, skills_dir: Path, *, height: float | None = None, engine=None,
+    progress: bool = False,
+) -> dict:  # fmt: skip
+    """The §7 robustness test of one clearing skill's composition (module docstring), at
+    ``height`` (m; None: the skill's default, the height of its own clip); each start a
+    task on ``engine`` (:mod:`terrain_runner.parallel`; default: this process)."""
+    from terrain_runner.parallel import SERIAL, map_tasks
+
+    engine = engine or SERIAL
+    skills_dir = Path(skills_dir).resolve()
+    h = _h0(skills_dir / skill) if height is None else float(height)
     t0, c0 = time.perf_counter(), time.process_time()
-    rows = []
     ds = start_distances(step)
-    for k, d in enumerate(ds):
-        rep = CourseRunner(single_obstacle_course(skill, h, x=float(d)), cfg).cross().report
-        o = rep.obstacles[0]
-        rows.append({
-            "start_distance_m": round(float(d), 4), "success": o.success, "reason": o.reason,
-            "planned_takeoff_distance": o.to_dict()["planned_takeoff_distance"],
-            "actual_takeoff_distance": o.to_dict()["actual_takeoff_distance"],
-            "planned_takeoff_speed": o.to_dict()["planned_takeoff_speed"],
-            "actual_takeoff_speed": o.to_dict()["actual_takeoff_speed"],
-            "realtime_factor": rep.realtime_factor,
-            "fall": rep.to_dict()["fall"],
-        })  # fmt: skip
-        if progress is not None:
-            progress(k + 1, len(ds))
+    tasks = [
+        {"skill": skill, "height": h, "d": float(d), "skills_dir": str(skills_dir)} for d in ds
+    ]
+    res = map_tasks(
+        "terrain_runner.compose.evaluate:robustness_start", tasks, engine=engine,
+        desc=f"compose {skill}", label=lambda i, t: f"{i} (d = {t['d']:g} m)", progress=progress,
+        cost=lambda t: t["d"],  # a start runs d metres before its obstacle
+    )  # fmt: skip
+    rows = res.results
     ok = [r["success"] for r in rows]
     return {
         "skill": skill,
@@ -75,8 +92,10 @@ def robustness(
         "paper_success_rate": {"jump": 0.87, "vault": 0.90, "drop-roll": 0.83}[skill],
         "failures": dict(Counter(r["reason"] for r in rows if not r["success"])),
         "median_realtime_factor": float(np.median([r["realtime_factor"] for r in rows])),
-        "core_seconds": time.process_time() - c0,
+        "core_seconds": time.process_time() - c0
+        + (res.core_seconds if res.engine["engine"] != "in-process" else 0.0),
         "wall_seconds": time.perf_counter() - t0,
+        "parallel": res.engine,
         "runs": rows,
     }
 
@@ -101,29 +120,42 @@ def _h0(folder: Path) -> float:
     return float(get_course(course).obstacles[0].height)
 
 
-def random_courses(count: int, seed: int, skills_dir: Path, progress=None) -> dict:
+def course_task(course: dict, skills_dir: str, threads: int = 1) -> dict:
+    """One random course crossed (a task of :func:`random_courses`): its row."""
     from terrain_runner.compose.runner import CourseRunner, RunnerConfig
+    from terrain_runner.world.course import Course
+
+    c = Course.from_dict(course)
+    rep = CourseRunner(c, RunnerConfig(skills_dir=Path(skills_dir), threads=threads)).cross()
+    rep = rep.report
+    first_fail = next((o for o in rep.obstacles if not o.success), None)
+    return {
+        "course": course, "completed": rep.completed,
+        "failed_at": None if first_fail is None else first_fail.to_dict(),
+        "realtime_factor": rep.realtime_factor,
+    }  # fmt: skip
+
+
+def random_courses(
+    count: int, seed: int, skills_dir: Path, *, engine=None, progress: bool = False
+) -> dict:
+    """N random courses, drawn here in order from ``seed``; each crossed as a task."""
+    from terrain_runner.parallel import SERIAL, map_tasks
     from terrain_runner.world.course import random_course
 
+    skills_dir = Path(skills_dir).resolve()
     ranges = held_ranges(skills_dir)
     rng = np.random.default_rng(seed)
-    cfg = RunnerConfig(skills_dir=skills_dir)
     t0, c0 = time.perf_counter(), time.process_time()
-    rows = []
-    fails: Counter = Counter()
-    for k in range(count):
-        course = random_course(rng, ranges, name=f"random-{seed}-{k}")
-        rep = CourseRunner(course, cfg).cross().report
-        first_fail = next((o for o in rep.obstacles if not o.success), None)
-        if first_fail is not None:
-            fails[first_fail.type] += 1
-        rows.append({
-            "course": course.to_dict(), "completed": rep.completed,
-            "failed_at": None if first_fail is None else first_fail.to_dict(),
-            "realtime_factor": rep.realtime_factor,
-        })  # fmt: skip
-        if progress is not None:
-            progress(k + 1, count)
+    courses = [random_course(rng, ranges, name=f"random-{seed}-{k}") for k in range(count)]
+    tasks = [{"course": c.to_dict(), "skills_dir": str(skills_dir)} for c in courses]
+    res = map_tasks(
+        "terrain_runner.compose.evaluate:course_task", tasks, engine=engine or SERIAL,
+        desc="courses", label=lambda i, t: f"{i} ({t['course']['name']})", progress=progress,
+        cost=lambda t: t["course"].get("length") or 0.0,
+    )  # fmt: skip
+    rows = res.results
+    fails = Counter(r["failed_at"]["type"] for r in rows if r["failed_at"] is not None)
     return {
         "count": count,
         "seed": seed,
@@ -131,16 +163,12 @@ def random_courses(count: int, seed: int, skills_dir: Path, progress=None) -> di
         "completed": int(sum(r["completed"] for r in rows)),
         "completion_rate": float(np.mean([r["completed"] for r in rows])) if rows else None,
         "failures_by_obstacle_type": dict(fails),
-        "core_seconds": time.process_time() - c0,
+        "core_seconds": time.process_time() - c0
+        + (res.core_seconds if res.engine["engine"] != "in-process" else 0.0),
         "wall_seconds": time.perf_counter() - t0,
+        "parallel": res.engine,
         "courses": rows,
     }
-
-
-def _bar(args, total, desc):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, file=sys.stderr, disable=getattr(args, "quiet", False))
 
 
 def _write(args, out: dict) -> None:
@@ -165,12 +193,12 @@ def run_compose(args: argparse.Namespace) -> int:
         )
     if not args.step > 0:
         raise InputError("--step", f"expected a positive distance in m, got {args.step}")
-    n = len(start_distances(args.step))
-    bar = _bar(args, n, f"compose {skill}")
+    from terrain_runner.parallel import Engine
+
     out = robustness(
-        skill, args.step, folder.parent, height=args.height, progress=lambda k, _n: bar.update(1)
-    )
-    bar.close()
+        skill, args.step, folder.parent, height=args.height, engine=Engine.from_args(args),
+        progress=not getattr(args, "quiet", False),
+    )  # fmt: skip
     print(
         f"{skill} composed ({out['height_m']:g} m), {out['starts']} starts d in [30, 100] m every {args.step:g} m: "
         f"success_rate {out['success_rate']:.3f} (paper {out['paper_success_rate']}); "
@@ -185,10 +213,13 @@ def run_courses(args: argparse.Namespace) -> int:
     """``evaluate courses --count N --seed S``."""
     if args.count < 1:
         raise InputError("--count", f"expected at least 1 course, got {args.count}")
+    from terrain_runner.parallel import Engine
+
     skills_dir = Path(args.skills_dir)
-    bar = _bar(args, args.count, "courses")
-    out = random_courses(args.count, args.seed, skills_dir, progress=lambda k, _n: bar.update(1))
-    bar.close()
+    out = random_courses(
+        args.count, args.seed, skills_dir, engine=Engine.from_args(args),
+        progress=not getattr(args, "quiet", False),
+    )  # fmt: skip
     print(
         f"{out['completed']}/{out['count']} random courses completed (seed {args.seed}): "
         f"completion_rate {out['completion_rate']:.3f}; first failures by obstacle type "

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import sys
 import time
@@ -73,9 +74,21 @@ class TransitionLearner:
     """CMA-ES over a transition problem's x (:class:`~.transition.Transition` or
     :class:`~.transition.TransOut`), ask/tell, checkpointed (module docstring)."""
 
-    def __init__(self, problem, cfg, out_dir: Path | None = None, checkpoint: str = CHECKPOINT):
+    def __init__(
+        self, problem, cfg, out_dir: Path | None = None, checkpoint: str = CHECKPOINT, *,
+        engine=None, source: dict | None = None,
+    ):  # fmt: skip
+        """``engine`` (:mod:`terrain_runner.parallel`) runs each candidate as a task where
+        it has more than one worker; a worker rebuilds the problem from ``source``
+        (``{"phase", "skills_dir", "skill"}``) and the search's problem settings."""
+        from terrain_runner.parallel import SERIAL
+
         self.problem, self.cfg, self.out_dir = problem, cfg, out_dir
         self.checkpoint = checkpoint
+        self.engine = engine or SERIAL
+        self.source = source
+        if (self.engine.ray or self.engine.n > 1) and source is None:
+            raise ValueError("a parallel search needs the problem's source to rebuild it")
         self.generation = 0
         self.best_x: np.ndarray | None = None
         self.best_f = np.inf
@@ -115,11 +128,26 @@ class TransitionLearner:
         t = time.process_time()
         X = self.ask()
         f, ok = np.zeros(len(X)), np.zeros(len(X))
-        for k, x in enumerate(X):
-            c, s = self.problem.evaluate(x)
-            f[k], ok[k] = float(c.mean()), float(s.mean())
+        worker_cpu = 0.0
+        if self.engine.ray is None and self.engine.n <= 1:
+            scored = [self.problem.evaluate(x) for x in X]
+        else:  # each candidate a task, rebuilt in its worker from the folder
+            from terrain_runner.parallel import map_tasks
+
+            tasks = [
+                {**self.source, "problem": asdict(self.cfg.problem), "x": np.asarray(x, float)}
+                for x in X
+            ]
+            res = map_tasks(
+                "terrain_runner.compose.learn:evaluate_candidate", tasks, engine=self.engine,
+                desc=f"generation {self.generation}", progress=False,
+                label=lambda i, _t: f"candidate {i} of generation {self.generation}",
+            )  # fmt: skip
+            scored, worker_cpu = res.results, res.core_seconds
+        for k, (c, s) in enumerate(scored):
+            f[k], ok[k] = float(np.mean(c)), float(np.mean(s))
         rec = self.tell(X, f, ok)
-        self.core_seconds += time.process_time() - t
+        self.core_seconds += time.process_time() - t + worker_cpu
         rec["core_seconds"] = self.core_seconds
         if self.out_dir is not None:
             self.save_checkpoint()
@@ -165,6 +193,24 @@ class TransitionLearner:
             es.sm._decompose_C()
             self._es = es
         return True
+
+
+def evaluate_candidate(phase: str, skills_dir: str, skill: str, problem: dict, x) -> tuple:
+    """One CMA candidate's ``(costs, successes)`` (a task of :meth:`TransitionLearner.step`),
+    on the problem rebuilt in this worker from the skill folders (once per worker)."""
+    c, s = _problem(phase, skills_dir, skill, json.dumps(problem, sort_keys=True)).evaluate(
+        np.asarray(x, float)
+    )
+    return np.asarray(c), np.asarray(s)
+
+
+@functools.lru_cache(maxsize=4)
+def _problem(phase: str, skills_dir: str, skill: str, problem_json: str):
+    from terrain_runner.compose.transition import Transition, TransOut
+
+    problem_cls, cfg_cls = (Transition, TransitionConfig) if phase == "in" else (
+        TransOut, TransOutConfig)  # fmt: skip
+    return problem_cls(Path(skills_dir), skill, cfg_cls(**json.loads(problem_json)))
 
 
 # ---- the artifact ----------------------------------------------------------------
@@ -220,6 +266,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--generations", type=int, help="CMA generations (default: the recipe's)")
     p.add_argument("--fresh", action="store_true", help="ignore a checkpoint and start over")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from terrain_runner import parallel
+
+    parallel.add_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -249,7 +298,12 @@ def run(args: argparse.Namespace) -> int:
     gens = args.generations or cfg.generations
     t0 = time.process_time()
     problem = problem_cls(folder.parent, folder.name, cfg.problem)
-    learner = TransitionLearner(problem, cfg, folder, FILES[phase][0])
+    from terrain_runner.parallel import Engine
+
+    source = {"phase": phase, "skills_dir": str(folder.parent.resolve()), "skill": folder.name}
+    learner = TransitionLearner(
+        problem, cfg, folder, FILES[phase][0], engine=Engine.from_args(args), source=source
+    )
     if not args.fresh and learner.load_checkpoint():
         print(f"resumed at generation {learner.generation}", file=sys.stderr)
     bar = tqdm(total=gens, initial=min(learner.generation, gens),

@@ -84,6 +84,11 @@ class CourseReport:
     controllers: dict = field(default_factory=dict)
     physics_steps: int = 0
     bench_steps_per_s: float | None = None
+    #: simulation threads of the foresight's candidates (``run --threads``)
+    threads: int = 1
+    #: with threads > 1, the same course crossed again on one thread in the same command:
+    #: its wall time, real-time factor and whether its outcome was the same
+    one_thread: dict | None = None
     video: str | None = None
     strip: str | None = None
 
@@ -109,8 +114,10 @@ class CourseReport:
             "sim_seconds": _num(self.sim_seconds),
             "wall_seconds": _num(self.wall_seconds),
             "realtime_factor": _num(self.realtime_factor),
-            "wall_covers": "planner, controllers, foresight sampling and physics, one thread "
+            "wall_covers": "planner, controllers, foresight sampling and physics "
             "(not the video)",
+            "threads": int(self.threads),
+            "one_thread": self.one_thread,
             "physics_steps": int(self.physics_steps),
             "physics_steps_per_wall_s": _num(self.physics_steps / self.wall_seconds)
             if self.wall_seconds > 0

@@ -77,6 +77,8 @@ class RunnerConfig:
         the take-offs came out +0.56 m (mean) and 0.53 m (median |error|) from the
         plan without it, +0.42 m and 0.68 m with 6 steps
         (``python scripts/compose/takeoff_error.py``).
+      threads: simulation threads of the foresight's candidates (the batched rollout's
+        ``nthread``); results are the same for every count.
     """
 
     skills_dir: Path = Path("skills")
@@ -86,6 +88,7 @@ class RunnerConfig:
     success_height_m: float = 0.6
     step_memory: int = 0
     w_speed: float = 1.0
+    threads: int = 1
 
 
 @dataclass
@@ -127,12 +130,12 @@ def _round(x: float, q: float) -> float:
 class ClearingSkill:
     """One clearing skill's family on the course scene, and its held heights."""
 
-    def __init__(self, folder: Path, scene):
+    def __init__(self, folder: Path, scene, nthread: int = 1):
         from terrain_runner.compose.artifact import load_transition
         from terrain_runner.parameterize.continuation import rbf_model
         from terrain_runner.parameterize.train import family_model, load_family
 
-        self.family = fam = load_family(folder, nthread=1, scene=scene)
+        self.family = fam = load_family(folder, nthread=nthread, scene=scene)
         t, Z, _ = family_model(folder, fam.dim)
         self._model = rbf_model(t, Z, fam.cfg.step)
         #: the heights its family holds (:meth:`read_held`)
@@ -194,7 +197,7 @@ class CourseRunner:
         self.cfg = cfg = cfg or RunnerConfig()
         self.scene = compile_scene(course)
         run_dir = Path(cfg.skills_dir) / "run"
-        self.run = run = load_family(run_dir, nthread=1, scene=self.scene)
+        self.run = run = load_family(run_dir, nthread=cfg.threads, scene=self.scene)
         th, Z, val = family_model(run_dir, run.dim)
         self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
         #: the planner's speed bounds: those the run family holds (:func:`run_speed_bounds`)
@@ -204,10 +207,14 @@ class CourseRunner:
         self._skills: dict[str, ClearingSkill] = {}
         self._bias = 0.0  # the step-length model's running correction (m)
         self._geoms = scene_obstacle_geoms(self.scene)
+        for ob in course.obstacles:  # loaded here, so that a crossing's wall time is its own
+            self.skill(ob.skill)
 
     def skill(self, name: str) -> ClearingSkill:
         if name not in self._skills:
-            self._skills[name] = ClearingSkill(Path(self.cfg.skills_dir) / name, self.scene)
+            self._skills[name] = ClearingSkill(
+                Path(self.cfg.skills_dir) / name, self.scene, self.cfg.threads
+            )
         return self._skills[name]
 
     # ---- levels and what the runner measures ---------------------------------

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -30,6 +31,8 @@ from terrain_runner.feedback.setup import (
     require_policy,
     skill_folder,
 )
+from terrain_runner.loader import load_skill
+from terrain_runner.parallel import worker_threads
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.evaluate import _write_json
 
@@ -171,6 +174,7 @@ def feedback_metrics(
     progress=None,
     noise_scale: float = 1.0,
     push_trials: int | None = None,
+    engine=None,
 ) -> dict:
     """The harness; ``noise_scale`` scales the start noise (1: the issue's σ).
 
@@ -178,7 +182,8 @@ def feedback_metrics(
     skill by its task check (with posture), pushed at a random time of its
     clip (the push ends before the clip does). A skill whose recipe sets
     ``feedback.foresight`` is measured as its controller runs, the law under
-    foresight (closed loop), beside the law alone and the open loop.
+    foresight (closed loop), beside the law alone and the open loop; its trials run
+    as tasks on ``engine`` (:mod:`terrain_runner.parallel`).
     """
     skill, _track, model, ref, setup = load_setup(folder)
     if setup.foresight_config() is not None:
@@ -189,6 +194,7 @@ def feedback_metrics(
             progress=progress,
             noise_scale=noise_scale,
             push_trials=push_trials,
+            engine=engine,
         )
     policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
     loop = make_loop(skill, model, ref, setup)
@@ -266,22 +272,70 @@ def _noise_result(ep, ok, crit, cycle_steps: int) -> dict:
     return res
 
 
-def _foresight_metrics(
-    folder, *, trials: int, seed: int, progress, noise_scale: float, push_trials: int | None
+#: trials per task of the foresight harness (fixed, so that every engine runs the same parts)
+HARNESS_CHUNK = 25
+
+
+def harness_part(
+    folder: str, starts, row0: int, fragments: int, push_start=None, push_force=None
 ) -> dict:
+    """Some trials of one harness condition under the skill's controller (a task): rows
+    ``row0 ...`` of the condition's batch, with their own samples (``row0``)."""
+    sk = load_skill(folder)
+    loop = sk.loop(nthread=worker_threads())
+    ctl = sk.controller(loop=loop)
+    _G, _window, task = _harness_task(sk.name, loop)
+    push = None if push_start is None else Push(start=push_start, force=push_force)
+    st = ctl.run(starts, fragments, push=push, record_steps=task is not None, row0=row0)
+    out = {
+        "sim_steps": int(st.sim_steps), "applied_steps": int(st.applied_steps),
+        "sampled": int(st.sampled.sum()), "fragments_run": int(st.fragments.sum()),
+        "survival_steps": st.survival_steps(),
+    }  # fmt: skip
+    if task is None:
+        out["ok"] = st.survived
+        out["joint_error_deg"], out["speed_mps"] = _run_quality_rows(
+            loop, sk.reference, st.boundary_states, st.survived
+        )
+    else:
+        ok, crit = task.check(st.episode())
+        out["ok"] = np.asarray(ok, bool)
+        out["criteria"] = {k: np.asarray(v) for k, v in crit.items()}
+    return out
+
+
+def _run_quality_rows(loop, ref, states: np.ndarray, ok: np.ndarray):
+    """Per surviving run: its mean joint error (°) against s̃ at the fragment starts, and its
+    speed (m/s) (see :func:`_run_quality`)."""
+    from terrain_runner.sim.simulation import split_state
+    from terrain_runner.tracking.metrics import joint_errors
+
+    S = states[ok]
+    if not len(S):
+        return np.zeros(0), np.zeros(0)
+    b, G1, _ = S.shape
+    _, q, _ = split_state(loop.model, S.reshape(b * G1, -1))
+    k = np.arange(G1) % ref.K
+    _, qr, _ = split_state(loop.model, ref.states[k * ref.F])
+    je = np.degrees(joint_errors(q, np.tile(qr, (b, 1)))).reshape(b, -1).mean(axis=1)
+    q = q.reshape(b, G1, -1)
+    dist = np.linalg.norm(q[:, -1, :2] - q[:, 0, :2], axis=1)
+    return je, dist / ((G1 - 1) * ref.fragment_duration)
+
+
+def _foresight_metrics(
+    folder, *, trials: int, seed: int, progress, noise_scale: float, push_trials: int | None,
+    engine=None,
+) -> dict:  # fmt: skip
     """The harness for a law under foresight: open loop, law alone, controller.
 
     The run succeeds by surviving 20 cycles; a clearing skill by its task check
     over its clip (:class:`~terrain_runner.feedback.clearing.ClearingTask`).
     """
-    from tqdm import tqdm
-
-    from terrain_runner.feedback.foresight import ForesightController
-
-    skill, _track, model, ref, setup = load_setup(folder)
-    policy = FeedbackPolicy.load(folder / POLICY_FILE, setup.structure)
-    fcfg = setup.foresight_config()
-    loop = make_loop(skill, model, ref, setup)
+    sk = load_skill(folder)
+    skill, model, ref, setup = sk.name, sk.model, sk.reference, sk.setup
+    policy, fcfg = sk.law, sk.foresight
+    loop = sk.loop(nthread=worker_threads())
     cycle_steps = ref.K * ref.F
     G, window, task = _harness_task(skill, loop)
     rng = np.random.default_rng(seed)
@@ -315,61 +369,64 @@ def _foresight_metrics(
         out[mode] = res
         if progress:
             progress(f"{mode}: start noise {res['start_noise_success']:.1%}")
-    ctl = ForesightController(loop, policy, fcfg)
     conditions = [("start noise", noisy, None)] + [
         (f"push {f:.0f} N", clean, pushes[f]) for f in PUSH_FORCES
     ]
-    # progress in trial-fragments, so that the ETA weighs the noise test's 200
-    # trials and each push force's fewer alike
-    bar = tqdm(
-        total=sum(len(s) for _, s, _ in conditions) * G,
-        desc=f"{skill}: law + foresight",
-        unit="trial-fragment",
-        unit_scale=True,
-        dynamic_ncols=True,
-        disable=progress is None,
-    )
+    # each condition's trials in parts of HARNESS_CHUNK, each part a task: the same
+    # parts (and so the same results) for every engine and worker count
+    tasks, where = [], []
+    for c, (_name, starts, push) in enumerate(conditions):
+        for lo in range(0, len(starts), HARNESS_CHUNK):
+            hi = min(lo + HARNESS_CHUNK, len(starts))
+            tasks.append({
+                "folder": str(Path(folder).resolve()), "starts": starts[lo:hi], "row0": lo,
+                "fragments": G,
+                "push_start": None if push is None else push.start[lo:hi],
+                "push_force": None if push is None else push.force[lo:hi],
+            })  # fmt: skip
+            where.append(c)
+    from terrain_runner.parallel import SERIAL, map_tasks
+
+    mapped = map_tasks(
+        "terrain_runner.feedback.evaluate:harness_part", tasks, engine=engine or SERIAL,
+        desc=f"{skill}: law + foresight", progress=progress is not None,
+        label=lambda i, t: f"{i} ({conditions[where[i]][0]}, trials {t['row0']}+)",
+    )  # fmt: skip
+    worker_cpu = mapped.core_seconds if mapped.engine["engine"] != "in-process" else 0.0
     goal = f"ran {RUN_CYCLES} cycles" if task is None else "did the task"
-    res, rates, stats = {}, [], []
-    done = 0
-    for name, starts, push in conditions:
-        n = len(starts)
-
-        def tick(_g, _G, n=n):
-            bar.update(n)
-
-        st = ctl.run(starts, G, push=push, progress=tick, record_steps=task is not None)
-        done += len(starts) * G
-        bar.n = done  # runs that all fell end early
-        bar.refresh()
-        stats.append(st)
-        if task is None:
-            ok = st.survived
-        else:
-            ok, crit = task.check(st.episode())
-            st.steps = None  # the per-step records are large: keep only the stats
+    res, rates, parts = {}, [], []
+    for c, (name, _starts, push) in enumerate(conditions):
+        got = [r for r, w in zip(mapped.results, where, strict=True) if w == c]
+        parts.extend(got)
+        ok = np.concatenate([r["ok"] for r in got])
         if push is None:
             res["start_noise_success"] = float(ok.mean())
             if task is None:
-                res["start_noise_median_cycles"] = float(
-                    np.median(st.survival_steps() / cycle_steps)
-                )
-                res.update(_run_quality(loop, ref, st.boundary_states, st.survived))
+                cyc = np.concatenate([r["survival_steps"] for r in got]) / cycle_steps
+                res["start_noise_median_cycles"] = float(np.median(cyc))
+                je = np.concatenate([r["joint_error_deg"] for r in got])
+                sp = np.concatenate([r["speed_mps"] for r in got])
+                res["mean_joint_error_deg"] = float(np.mean(je)) if ok.any() else None
+                res["speed_mps"] = float(np.median(sp)) if ok.any() else None
             else:
-                res["criteria"] = {k: float(np.mean(v)) for k, v in crit.items()}
+                res["criteria"] = {
+                    k: float(np.mean(np.concatenate([r["criteria"][k] for r in got])))
+                    for k in got[0]["criteria"]
+                }
         else:
             rates.append(float(ok.mean()))
-        bar.write(f"law + foresight, {name}: {ok.mean():.1%} {goal}")
-    bar.close()
+        if progress:
+            progress(f"law + foresight, {name}: {ok.mean():.1%} {goal}")
     _push_summary(res, rates)
     res["physics_per_step"] = float(
-        sum(s.sim_steps for s in stats) / max(sum(s.applied_steps for s in stats), 1)
+        sum(r["sim_steps"] for r in parts) / max(sum(r["applied_steps"] for r in parts), 1)
     )
     res["sample_fraction"] = float(
-        sum(s.sampled.sum() for s in stats) / max(sum(s.fragments.sum() for s in stats), 1)
+        sum(r["sampled"] for r in parts) / max(sum(r["fragments_run"] for r in parts), 1)
     )
     out["closed_loop"] = res
-    out["core_seconds_eval"] = time.process_time() - t0
+    out["core_seconds_eval"] = time.process_time() - t0 + worker_cpu
+    out["parallel"] = mapped.engine
     out = _interface(out)
     out["success_rate_noise_law_only"] = out["law_only"]["start_noise_success"]
     if task is None:
@@ -383,6 +440,8 @@ def _foresight_metrics(
 
 def run_feedback(args: argparse.Namespace) -> int:
     """``evaluate --stage feedback``: the harness's noisy starts and pushes, open and closed loop."""
+    from terrain_runner.parallel import Engine
+
     folder = skill_folder(args.skill)
     require_policy(folder)
     if args.trials < 1:
@@ -400,6 +459,7 @@ def run_feedback(args: argparse.Namespace) -> int:
         seed=args.seed,
         progress=None if args.quiet else print,
         noise_scale=args.noise_scale,
+        engine=Engine.from_args(args),
     )
     doc = artifact.read_skill_json(folder)
     entry = doc["stages"].get("feedback", {})

@@ -291,8 +291,13 @@ class ForesightController:
         progress=None,
         record_qpos: bool = False,
         record_steps: bool = False,
+        row0: int = 0,
     ) -> ForesightStats:
         """Control ``b`` runs for ``n_fragments`` fragments (optionally pushed), all at once.
+
+        ``row0``: the first run's row in a larger batch that this one is a part of (a
+        task of :mod:`terrain_runner.parallel`): run ``i`` draws the samples of row
+        ``row0 + i``, so that a batch split into parts runs exactly as it does whole.
 
         ``record_qpos`` keeps every physics step's qpos (``ForesightStats.qpos``,
         NaN after a fall), for a video; ``record_steps`` keeps every per-step
@@ -325,7 +330,9 @@ class ForesightController:
             if push is not None:
                 p = Push(start=push.start[ids] - g * F, force=push.force[ids], steps=push.steps)
             frags[ids] += 1
-            a, smp, nxt, first_fall = self.choose(state[ids], gg, self.noise(gg, b)[ids])
+            a, smp, nxt, first_fall = self.choose(
+                state[ids], gg, self.noise(gg, row0 + b)[row0 + ids]
+            )
             actions[ids, g] = a
             sampled[ids] += smp
             applied += len(ids) * F

@@ -41,56 +41,95 @@ def grid(lo: float, hi: float, step: float = GRID_STEP) -> np.ndarray:
     return np.round(lo + step * np.arange(n + 1), 6)
 
 
-def parameterize_metrics(folder, *, trials: int = 100, seed: int = 0, progress=None) -> dict:
-    from terrain_runner.parameterize.train import family_model, load_family
+def height_point(folder: str, h: float, trials: int, seed: int) -> dict:
+    """One grid height of the family (a task of :func:`parameterize_metrics`): its
+    interpolated member (Eq. 7) from ``trials`` noisy starts of ``seed``, under the
+    recipe's foresight and by the law alone."""
+    from terrain_runner.loader import load_skill
+    from terrain_runner.parallel import worker_threads
+    from terrain_runner.parameterize.train import family_model
 
-    family = load_family(folder)
-    thetas, Z, _ = family_model(folder, family.dim)
+    family = load_skill(folder).family(nthread=worker_threads())
+    thetas, Z, _ = family_model(Path(folder), family.dim)
+    predict = rbf_model(thetas, Z, family.cfg.step)
+    starts = family.noisy_starts(trials, np.random.default_rng([seed, 7]))
+    fcfg = family.setup.foresight_config()
+    z = family.clip(predict(h)[0])
+    r = family.simulate(h, z[None], starts)
+    law_rate = float(r["ok"].mean())
+    rate, sim, applied = law_rate, 0, 0
+    if fcfg is not None:
+        ok, st = family.run_foresight(h, z, starts, fcfg)
+        rate, sim, applied = float(ok.mean()), int(st.sim_steps), int(st.applied_steps)
+    u, v = family.uv(z)
+    inside = thetas.min() - 1e-9 <= h <= thetas.max() + 1e-9
+    return {
+        "h": float(h), "success": rate, "success_law_only": law_rate,
+        "ok": rate >= POINT_SUCCESS,
+        "centre": bool(np.isclose(thetas, h, atol=1e-6).any()),
+        "extrapolated": not inside, "u_h": u, "v_h": v,
+        "_physics": [sim, applied],
+    }  # fmt: skip
+
+
+def parameterize_metrics(
+    folder, *, trials: int = 100, seed: int = 0, progress=None, engine=None
+) -> dict:
+    """The grid (module docstring); each height a task on ``engine``
+    (:mod:`terrain_runner.parallel`). Beyond the range the heights go out in waves of as
+    many as there are workers, and stop at the first that fails: the same points for
+    every engine."""
+    from terrain_runner.loader import load_skill
+    from terrain_runner.parallel import SERIAL, map_tasks
+    from terrain_runner.parameterize.train import family_model
+
+    engine = engine or SERIAL
+    folder = Path(folder).resolve()
+    family = load_skill(folder).family(nthread=None)
+    thetas, _Z, _ = family_model(folder, family.dim)
     cfg = family.cfg
-    predict = rbf_model(thetas, Z, cfg.step)
-    rng = np.random.default_rng([seed, 7])
-    starts = family.noisy_starts(trials, rng)
     fcfg = family.setup.foresight_config()
     t0 = time.process_time()
     physics = {"sim": 0, "applied": 0}
+    worker_cpu = [0.0]
 
-    def point(h: float) -> dict:
-        z = family.clip(predict(h)[0])
-        r = family.simulate(h, z[None], starts)
-        law_rate = float(r["ok"].mean())
-        rate = law_rate
-        if fcfg is not None:
-            ok, st = family.run_foresight(h, z, starts, fcfg)
-            rate = float(ok.mean())
-            physics["sim"] += st.sim_steps
-            physics["applied"] += st.applied_steps
-        u, v = family.uv(z)
-        inside = thetas.min() - 1e-9 <= h <= thetas.max() + 1e-9
-        out = {
-            "h": float(h),
-            "success": rate,
-            "success_law_only": law_rate,
-            "ok": rate >= POINT_SUCCESS,
-            "centre": bool(np.isclose(thetas, h, atol=1e-6).any()),
-            "extrapolated": not inside,
-            "u_h": u,
-            "v_h": v,
-        }
-        if progress:
-            law = f" (law alone {law_rate:.0%})" if fcfg is not None else ""
-            progress(f"h = {h:.2f} m: {rate:.0%}{law}{' (extrapolated)' if not inside else ''}")
+    def points(hs, desc):
+        tasks = [{"folder": str(folder), "h": float(h), "trials": trials, "seed": seed}
+                 for h in hs]  # fmt: skip
+        res = map_tasks(
+            "terrain_runner.parameterize.evaluate:height_point", tasks, engine=engine,
+            desc=desc, label=lambda i, t: f"{i} (h = {t['h']:g} m)",
+            progress=progress is not None,
+        )  # fmt: skip
+        if res.engine["engine"] != "in-process":
+            worker_cpu[0] += res.core_seconds
+        out = []
+        for p in res.results:
+            sim, applied = p.pop("_physics")
+            physics["sim"] += sim
+            physics["applied"] += applied
+            if progress:
+                law = f" (law alone {p['success_law_only']:.0%})" if fcfg is not None else ""
+                ext = " (extrapolated)" if p["extrapolated"] else ""
+                progress(f"h = {p['h']:.2f} m: {p['success']:.0%}{law}{ext}")
+            out.append(p)
         return out
 
-    pts = [point(h) for h in grid(*cfg.range)]
+    pts = points(grid(*cfg.range), f"{family.skill} grid")
     beyond = {"above": [], "below": []}
+    wave = max(1, engine.n)
     for side, direction, limit in (("above", 1, cfg.explore[1]), ("below", -1, cfg.explore[0])):
         h = (cfg.range[1] if direction > 0 else cfg.range[0]) + direction * GRID_STEP
+        hs = []
         while (direction > 0 and h <= limit + 1e-9) or (direction < 0 and h >= limit - 1e-9):
-            p = point(round(h, 6))
-            beyond[side].append(p)
-            if not p["ok"]:
-                break
+            hs.append(round(h, 6))
             h += direction * GRID_STEP
+        for k in range(0, len(hs), wave):
+            got = points(hs[k : k + wave], f"{family.skill} {side}")
+            failed = next((i for i, p in enumerate(got) if not p["ok"]), None)
+            beyond[side].extend(got if failed is None else got[: failed + 1])
+            if failed is not None:
+                break
     ok = [p["ok"] for p in pts]
     everything = sorted(pts + beyond["above"] + beyond["below"], key=lambda p: p["h"])
     up = [p for p in everything if p["h"] >= family.h0 - 1e-9]
@@ -233,9 +272,12 @@ def run_parameterize(args: argparse.Namespace) -> int:
     trials = 100 if args.trials == 200 else args.trials  # 200 is the feedback harness's default
     if trials < 20:
         raise InputError("--trials", "the parameterize grid needs at least 20 trials a point")
+    from terrain_runner.parallel import Engine
+
     metrics = parameterize_metrics(
-        folder, trials=trials, seed=args.seed, progress=None if args.quiet else print
-    )
+        folder, trials=trials, seed=args.seed, progress=None if args.quiet else print,
+        engine=Engine.from_args(args),
+    )  # fmt: skip
     doc = artifact.read_skill_json(folder)
     entry = doc["stages"].get("parameterize", {})
     metrics["core_seconds"] = entry.get("compute", {}).get("core_seconds")

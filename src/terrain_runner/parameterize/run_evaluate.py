@@ -16,6 +16,7 @@ the figures the controller's foresight is measured against.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -25,56 +26,77 @@ POINT_SUCCESS = 0.9
 CYCLES = 10
 
 
-def run_grid_metrics(
-    folder, *, trials: int = 20, cycles: int = CYCLES, seed: int = 0, fine: bool = False,
-    progress=None,
-) -> dict:  # fmt: skip
-    from tqdm import tqdm
-
+def run_grid_point(folder: str, theta: list, trials: int, cycles: int, seed: int) -> dict:
+    """One (ϕ, v) of the run family's grid (a task of :func:`run_grid_metrics`): the
+    interpolated member (Eq. 7) from ``trials`` noisy starts of ``seed``, under its
+    foresight and by the law alone."""
     from terrain_runner.feedback.foresight import ForesightConfig
+    from terrain_runner.loader import load_skill
+    from terrain_runner.parallel import worker_threads
     from terrain_runner.parameterize.continuation import plane_rbf
-    from terrain_runner.parameterize.train import family_model, load_family
+    from terrain_runner.parameterize.train import family_model
 
-    family = load_family(folder)
+    family = load_skill(folder).family(nthread=worker_threads())
     cfg = family.cfg
-    thetas, Z, _ = family_model(folder, family.dim)
+    thetas, Z, _ = family_model(Path(folder), family.dim)
     predict = plane_rbf(thetas, Z, (cfg.grid[1], cfg.grid[0]))
     starts = family.noisy_starts(trials, np.random.default_rng([seed, 7]))
-    law_alone = ForesightConfig(enabled=False)
-    pts = []
+    theta = tuple(theta)
+    z = family.clip(predict(np.array(theta))[0], theta)
+    st, m = family.run(theta, z, starts, cycles)
+    ok = m["survived"]
+    _, law = family.run(theta, z, starts, cycles, foresight=ForesightConfig(enabled=False))
+    rate = float(ok.mean())
+    sp = float(np.nanmean(m["speed"][ok])) if ok.any() else None
+    tu = float(np.nanmean(m["turn"][ok])) if ok.any() else None
+    return {
+        "phi_deg": theta[0],
+        "v_mps": theta[1],
+        "success": rate,
+        "ok": rate >= POINT_SUCCESS,
+        "speed_mps": sp,
+        "turn_deg_per_step": tu,
+        "speed_error_mps": None if sp is None else abs(sp - theta[1]),
+        "turn_error_deg": None if tu is None else abs(tu - theta[0]),
+        "alpha": float(z[-2]),
+        "beta": float(z[-1]),
+        "step_frequency": m["step_frequency"],
+        "centre": bool(np.isclose(thetas, theta, atol=1e-6).all(axis=1).any()),
+        "physics_per_step": st.physics_per_step,
+        "law_alone_success": float(law["survived"].mean()),
+        "law_alone_median_cycles": float(np.median(law["cycles_run"])),
+    }
+
+
+def run_grid_metrics(
+    folder, *, trials: int = 20, cycles: int = CYCLES, seed: int = 0, fine: bool = False,
+    progress=None, engine=None,
+) -> dict:  # fmt: skip
+    """The run family on its (ϕ, v) lattice; each point a task on ``engine``
+    (:mod:`terrain_runner.parallel`)."""
+    from terrain_runner.loader import load_skill
+    from terrain_runner.parallel import SERIAL, map_tasks
+    from terrain_runner.parameterize.train import family_model
+
+    engine = engine or SERIAL
+    folder = Path(folder).resolve()
+    family = load_skill(folder).family(nthread=None)
+    cfg = family.cfg
+    thetas, _Z, _ = family_model(folder, family.dim)
     t_cpu, t_wall = time.process_time(), time.perf_counter()
     lattice = cfg.lattice(fine=fine)
-    bar = tqdm(total=len(lattice), desc="run family grid", unit="point", disable=progress is None,
-               dynamic_ncols=True)  # fmt: skip
-    for theta in lattice:
-        z = family.clip(predict(np.array(theta))[0], theta)
-        st, m = family.run(theta, z, starts, cycles)
-        ok = m["survived"]
-        _, law = family.run(theta, z, starts, cycles, foresight=law_alone)
-        rate = float(ok.mean())
-        sp = float(np.nanmean(m["speed"][ok])) if ok.any() else None
-        tu = float(np.nanmean(m["turn"][ok])) if ok.any() else None
-        p = {
-            "phi_deg": theta[0],
-            "v_mps": theta[1],
-            "success": rate,
-            "ok": rate >= POINT_SUCCESS,
-            "speed_mps": sp,
-            "turn_deg_per_step": tu,
-            "speed_error_mps": None if sp is None else abs(sp - theta[1]),
-            "turn_error_deg": None if tu is None else abs(tu - theta[0]),
-            "alpha": float(z[-2]),
-            "beta": float(z[-1]),
-            "step_frequency": m["step_frequency"],
-            "centre": bool(np.isclose(thetas, theta, atol=1e-6).all(axis=1).any()),
-            "physics_per_step": st.physics_per_step,
-            "law_alone_success": float(law["survived"].mean()),
-            "law_alone_median_cycles": float(np.median(law["cycles_run"])),
-        }
-        pts.append(p)
-        bar.update(1)
-        bar.set_postfix_str(f"ϕ={theta[0]:g}° v={theta[1]:g}: {rate:.0%}")
-    bar.close()
+    tasks = [
+        {"folder": str(folder), "theta": [float(t) for t in theta], "trials": trials,
+         "cycles": cycles, "seed": seed}
+        for theta in lattice
+    ]  # fmt: skip
+    res = map_tasks(
+        "terrain_runner.parameterize.run_evaluate:run_grid_point", tasks, engine=engine,
+        desc="run family grid", progress=progress is not None,
+        label=lambda i, t: f"{i} (ϕ = {t['theta'][0]:g}°, v = {t['theta'][1]:g} m/s)",
+    )  # fmt: skip
+    pts = res.results
+    worker_cpu = res.core_seconds if res.engine["engine"] != "in-process" else 0.0
     good = [p for p in pts if p["ok"]]
 
     def p95(key):
@@ -113,8 +135,9 @@ def run_grid_metrics(
         "foresight": family.foresight.to_dict(),
         "grid": pts,
         "centres": [list(map(float, t)) for t in thetas],
-        "core_seconds_eval": time.process_time() - t_cpu,
+        "core_seconds_eval": time.process_time() - t_cpu + worker_cpu,
         "wall_seconds_eval": time.perf_counter() - t_wall,
+        "parallel": res.engine,
     }
 
 
@@ -150,8 +173,7 @@ def plot_grid(path, metrics: dict) -> None:
 
 
 def run_parameterize_run(args, folder) -> int:
-    from pathlib import Path
-
+    from terrain_runner.parallel import Engine
     from terrain_runner.tracking import artifact
     from terrain_runner.tracking.evaluate import _write_json
 
@@ -160,7 +182,7 @@ def run_parameterize_run(args, folder) -> int:
         raise InputError("--trials", "needs at least 1 trial a point")
     metrics = run_grid_metrics(
         folder, trials=trials, seed=args.seed, fine=getattr(args, "fine", False),
-        progress=None if args.quiet else print,
+        progress=None if args.quiet else print, engine=Engine.from_args(args),
     )  # fmt: skip
     doc = artifact.read_skill_json(folder)
     entry = doc["stages"].get("parameterize", {})

@@ -32,6 +32,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
+        "--parallel",
+        action="store_true",
+        help="also measure the parallel engines on the runner's own work: §7 starts per second "
+        "at 1 worker and at --workers, and the runner's real-time factor at 1 thread and at "
+        "--threads (all cores by default)",
+    )
+    p.add_argument(
+        "--workers", type=int, default=None, help="--parallel: worker processes (default: all)"
+    )
+    p.add_argument(
+        "--tasks", type=int, default=None, help="--parallel: §7 starts timed (default 2 x workers)"
+    )
+    p.add_argument(
+        "--skills-dir", default="skills", metavar="DIR", help="--parallel: the skill folders"
+    )
+    p.add_argument(
         "--samcon",
         action="store_true",
         help="also measure SAMCON's sample throughput (all overheads) against raw batched rollouts",
@@ -141,6 +157,80 @@ def measure_samcon(*, n_samples: int = 500, fragments: int = 4, threads: int | N
     }
 
 
+def measure_parallel(
+    skills_dir, *, workers: int | None = None, threads: int | None = None,
+    tasks: int | None = None, repeats: int = 3,
+) -> dict:  # fmt: skip
+    """The parallel engines on the runner's own work, in one run (``bench --parallel``).
+
+    - ``tasks_per_s``: §7 starts (the jump at its clip height from d = 30, 30.5, ... m,
+      :func:`~terrain_runner.compose.evaluate.robustness_start`) finished per second of
+      wall time by one worker (in this process) and by N worker processes, the same
+      starts both times, and whether their results were the same;
+    - ``runner_realtime_factor``: the default course crossed on 1 and on N simulation
+      threads (``run --threads``), alternating, ``repeats`` times each: medians.
+    """
+    from pathlib import Path
+
+    from terrain_runner.compose.evaluate import _h0
+    from terrain_runner.compose.runner import CourseRunner, RunnerConfig
+    from terrain_runner.parallel import Engine, default_workers, map_tasks
+    from terrain_runner.world.course import get_course
+
+    skills_dir = Path(skills_dir).resolve()
+    n = workers or default_workers()
+    nt = threads or default_threads()
+    count = tasks or 2 * n
+    h = _h0(skills_dir / "jump")
+    todo = [
+        {"skill": "jump", "height": h, "d": 30.0 + 0.5 * k, "skills_dir": str(skills_dir)}
+        for k in range(count)
+    ]
+    out: dict = {"machine": platform.processor() or platform.machine(), "cores": default_threads()}
+    timed = {}
+    for w in (1, n):
+        r = map_tasks(
+            "terrain_runner.compose.evaluate:robustness_start", todo, engine=Engine(workers=w),
+            desc=f"§7 starts, {w} worker{'s' * (w > 1)}",
+        )  # fmt: skip
+        timed[w] = r
+    strip = [[{k: v for k, v in row.items() if k != "realtime_factor"} for row in r.results]
+             for r in timed.values()]  # fmt: skip
+    out["tasks"] = {
+        "task": "one §7 start (jump, d = 30 m + 0.5 m k)",
+        "count": count,
+        "workers": n,
+        "wall_s_1worker": timed[1].wall_seconds,
+        "wall_s_nworkers": timed[n].wall_seconds,
+        "tasks_per_s_1worker": count / timed[1].wall_seconds,
+        "tasks_per_s_nworkers": count / timed[n].wall_seconds,
+        "speedup": timed[1].wall_seconds / timed[n].wall_seconds,
+        "same_results": strip[0] == strip[-1],
+    }
+    course = get_course("default")
+    runners = {t: CourseRunner(course, RunnerConfig(skills_dir=skills_dir, threads=t))
+               for t in (1, nt)}  # fmt: skip
+    rtf: dict = {1: [], nt: []}
+    outcome = {}
+    for _ in range(repeats):
+        for t, r in runners.items():
+            c = r.cross()
+            rtf[t].append(c.report.realtime_factor)
+            outcome[t] = (c.report.completed, c.report.fall_x, c.qpos.shape)
+    out["runner"] = {
+        "course": course.name,
+        "threads": nt,
+        "repeats": repeats,
+        "realtime_factor_1thread": float(np.median(rtf[1])),
+        "realtime_factor_nthreads": float(np.median(rtf[nt])),
+        "realtime_factors_1thread": rtf[1],
+        "realtime_factors_nthreads": rtf[nt],
+        "speedup": float(np.median(rtf[nt]) / np.median(rtf[1])),
+        "same_outcome": outcome[1] == outcome[nt],
+    }
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     if args.nsim < 1 or args.nstep < 1 or args.repeats < 1:
         raise SystemExit("terrain-runner bench: --nsim, --nstep and --repeats must be >= 1")
@@ -160,6 +250,22 @@ def run(args: argparse.Namespace) -> int:
             f"SAMCON sampling       : {res['samcon_steps_per_s']:10.0f} steps/s, "
             f"{100 * res['samcon_fraction_of_raw']:.0f} % of raw batched rollouts "
             f"({res['raw_batched_steps_per_s']:.0f} steps/s, same batch)"
+        )
+    if args.parallel:
+        par = measure_parallel(
+            args.skills_dir, workers=args.workers, threads=args.threads, tasks=args.tasks
+        )
+        res["parallel"] = par
+        t, r = par["tasks"], par["runner"]
+        print(
+            f"§7 starts           : {t['tasks_per_s_1worker']:.3f}/s on 1 worker, "
+            f"{t['tasks_per_s_nworkers']:.3f}/s on {t['workers']} ({t['speedup']:.2f}x; same "
+            f"results: {t['same_results']})"
+        )
+        print(
+            f"runner, default course: {r['realtime_factor_1thread']:.2f}x real time on 1 thread, "
+            f"{r['realtime_factor_nthreads']:.2f}x on {r['threads']} ({r['speedup']:.2f}x, "
+            f"medians of {r['repeats']}; same outcome: {r['same_outcome']})"
         )
     if args.json:
         with open(args.json, "w") as f:

@@ -186,7 +186,8 @@ class BatchRollout:
         bad = is_blown_up(out["qpos"], out["qvel"])  # (n, nstep)
         failed = bad.any(axis=1) | warned | mj_failed
         fail_step = np.where(bad.any(axis=1), bad.argmax(axis=1), -1)
-        fail_step = np.where(failed & (fail_step < 0), _first_repeat(out["qpos"]), fail_step)
+        if (failed & (fail_step < 0)).any():
+            fail_step = np.where(failed & (fail_step < 0), _first_repeat(out["qpos"]), fail_step)
 
         end = np.empty((n, self.nstate))
         end[:, 0] = batch.bind("time")

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import KW_ONLY, dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -111,8 +112,16 @@ class _LocatedError(CourseError):
         self.key = key
 
 
+#: A number in exponent form that YAML 1.1 reads as text (``1e12``, ``-25E-3``: no dot in
+#: the mantissa, or no sign in the exponent); other text stays text.
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
 def _number(what: str, value: Any, unit: str = "m") -> float:
     """``value`` as a finite float, or a CourseError naming ``what``."""
+    if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
+        # YAML 1.1 reads 1e12 (no dot in the mantissa) as text; a person means the number
+        value = float(value.strip())
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise CourseError(None, f"{what} must be a number ({unit}), got {value!r}")
     v = float(value)
