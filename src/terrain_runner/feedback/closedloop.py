@@ -138,6 +138,8 @@ class Episode:
       end_state: ``(b, nstate)`` the last state (at the fall, for a fallen one).
       obstacle_touch: ``(b,)`` whether a body not allowed on the obstacle
         touched it (the vault's box: anything but the hands), before any fall.
+      qpos_first: ``(b, record_qpos_steps, nq)`` qpos of the first steps when asked
+        for (NaN where a run had fallen before them).
     """
 
     fall_step: np.ndarray
@@ -153,6 +155,7 @@ class Episode:
     steps: dict | None = None
     end_state: np.ndarray | None = None
     obstacle_touch: np.ndarray | None = None
+    qpos_first: np.ndarray | None = None
 
     @property
     def survived(self) -> np.ndarray:
@@ -273,6 +276,7 @@ class ClosedLoop:
         record_steps: bool = False,
         ref_ctrl: np.ndarray | None = None,
         ref_sensory: list[np.ndarray] | None = None,
+        record_qpos_steps: int = 0,
     ) -> Episode:
         """Run ``b`` rollouts for ``n_fragments`` control fragments.
 
@@ -296,6 +300,8 @@ class ClosedLoop:
             instead of the reference's (a scaled reference, §4.1.1).
           ref_sensory: per phase, ``(b, n_points + 1, n_k)`` each rollout's own
             s̃ at the control points instead of the reference's.
+          record_qpos_steps: keep the qpos of this many first physics steps
+            (``Episode.qpos_first``): a foresight candidate's first fragment, for a video.
         """
         m, ref, s = self.model, self.ref, self.structure
         F = ref.F
@@ -333,6 +339,9 @@ class ClosedLoop:
         j0 = start_fragment * per_frag
         states_rec = (
             np.full((b, G * per_frag + 1, state.shape[1]), np.nan) if record_states else None
+        )
+        qpos_first = (
+            np.full((b, record_qpos_steps, m.nq), np.nan) if record_qpos_steps > 0 else None
         )
         steps_rec = None
         if record_steps:
@@ -420,6 +429,9 @@ class ClosedLoop:
             self.phases.observe(ids, res)
             self.steps_simulated += len(ids) * c
             con = res.sensordata[:, :, self._contact_cols] > 0  # (n, c, nbody), one step behind
+            if qpos_first is not None and t0 < record_qpos_steps:
+                k = min(c, record_qpos_steps - t0)
+                qpos_first[ids, t0 : t0 + k] = res.qpos[:, :k]
             if steps_rec is not None:
                 sl = slice(t0, t0 + c)
                 steps_rec["root"][ids, sl] = res.qpos[:, :, 0:3]
@@ -463,6 +475,7 @@ class ClosedLoop:
             steps=steps_rec,
             end_state=state,
             obstacle_touch=box_touch,
+            qpos_first=qpos_first,
         )
 
 

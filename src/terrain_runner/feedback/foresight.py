@@ -177,6 +177,13 @@ class ForesightController:
         self.cfg = cfg
         self._M = [Mk[None] for Mk in policy.M]
         self._a = policy.a_hat[None]
+        #: keep each candidate's first-fragment qpos (a run recorded for a video takes
+        #: the chosen candidate's, as it takes its end state, instead of simulating the
+        #: fragment again: the same steps, bit for bit)
+        self.keep_qpos = False
+        self._qpos = None
+        #: the chosen candidates' first-fragment qpos of the last :meth:`choose`, when kept
+        self.chosen_qpos = None
 
     @property
     def sampling(self) -> bool:
@@ -204,7 +211,9 @@ class ForesightController:
 
     def _cost(self, states: np.ndarray, g: int, actions: np.ndarray, horizon: int):
         """Each candidate's cost, the state it reaches after its first fragment (NaN if it
-        fell there) and the step of a fall in that fragment (or -1)."""
+        fell there) and the step of a fall in that fragment (or -1). With
+        :attr:`keep_qpos`, each candidate's first-fragment qpos is kept in
+        :attr:`_qpos`."""
         F = self.loop.ref.F
         e = self.loop.simulate(
             states,
@@ -214,7 +223,9 @@ class ForesightController:
             start_fragment=g,
             first_action=actions,
             record_states=True,
+            record_qpos_steps=F if self.keep_qpos else 0,
         )
+        self._qpos = e.qpos_first
         per_frag = F // self.loop.control_steps
         first_fall = np.where((e.fall_step >= 0) & (e.fall_step < F), e.fall_step, -1)
         failed = (e.fall_step >= 0) | e.obstacle_touch
@@ -251,8 +262,13 @@ class ForesightController:
             return base, sampled, nxt, first_fall
         horizon = self._horizon(g)
         todo = np.arange(b)
+        F, nq = self.loop.ref.F, self.loop.model.nq
+        self.chosen_qpos = np.full((b, F, nq), np.nan) if self.keep_qpos else None
         if cfg.accept is not None:
             c0, nxt, first_fall = self._cost(states, g, base, horizon)
+            q0 = self._qpos
+            if self.keep_qpos:
+                self.chosen_qpos[:] = q0
             todo = np.flatnonzero(c0 >= cfg.accept)
         if len(todo) == 0:
             return base, sampled, nxt, first_fall
@@ -267,13 +283,18 @@ class ForesightController:
             np.repeat(states[todo], n, axis=0), g, cand.reshape(-1, s.m), horizon
         )
         cost, ends, falls = cost.reshape(k, n), ends.reshape(k, n, -1), falls.reshape(k, n)
+        qs = self._qpos.reshape(k, n, F, nq) if self.keep_qpos else None
         if cfg.accept is not None:  # the law's own action was scored in the check
             cand = np.concatenate([base[todo, None, :], cand], axis=1)
             cost = np.concatenate([c0[todo, None], cost], axis=1)
             ends = np.concatenate([nxt[todo, None], ends], axis=1)
             falls = np.concatenate([first_fall[todo, None], falls], axis=1)
+            if self.keep_qpos:
+                qs = np.concatenate([q0[todo, None], qs], axis=1)
         best = cost.argmin(axis=1)
         rows = np.arange(k)
+        if self.keep_qpos:
+            self.chosen_qpos[todo] = qs[rows, best]
         out = base.copy()
         out[todo] = cand[rows, best]
         nxt[todo] = ends[rows, best]
@@ -320,6 +341,11 @@ class ForesightController:
         record = record_qpos or record_steps
         steps_rec: dict | None = None
         applied = 0
+        # undisturbed and recorded for a video only: the chosen candidates' own steps
+        fast_qpos = record_qpos and not record_steps and push is None and self.sampling
+        self.keep_qpos = fast_qpos
+        if fast_qpos:
+            steps_rec = {"qpos": np.full((b, G * F, loop.model.nq), np.nan)}
         for g in range(G):
             ids = np.flatnonzero(alive)
             if len(ids) == 0:
@@ -336,12 +362,14 @@ class ForesightController:
             actions[ids, g] = a
             sampled[ids] += smp
             applied += len(ids) * F
-            if self.sampling and p is None and not record:
+            if self.sampling and p is None and (not record or fast_qpos):
                 # undisturbed, the run is the chosen candidate's first fragment, already simulated
                 fell = first_fall >= 0
                 fall[ids[fell]] = g * F + first_fall[fell]
                 alive[ids[fell]] = False
                 state[ids[~fell]] = nxt[~fell]
+                if fast_qpos:
+                    steps_rec["qpos"][ids, g * F : (g + 1) * F] = self.chosen_qpos
             else:
                 e = loop.simulate(
                     state[ids],
@@ -370,6 +398,7 @@ class ForesightController:
                 state[ids] = e.end_state
             if progress is not None:
                 progress(g + 1, G)
+        self.keep_qpos = False
         ids = np.flatnonzero(alive)
         bstates[ids, G] = state[ids]
         if record and steps_rec is None:  # nothing ran
