@@ -14,8 +14,11 @@ piece once, when first asked for:
 - :meth:`Skill.transition` (§5's learned transIn or transOut, or None).
 
 A worker of :mod:`terrain_runner.parallel` is passed a folder and a seed and calls
-:func:`load_skill`, which keeps one :class:`Skill` per folder in the process: a
-worker that runs many tasks of one skill reads it once. Nothing here is pickled.
+:func:`load_skill`, which keeps one :class:`Skill` per folder in the process (read
+again when a file in the folder changes): a worker that runs many tasks of one
+skill reads it once, and so does a family built many times (one per course the
+runner crosses), since :func:`~terrain_runner.parameterize.train.load_family` takes
+its pieces from here. Nothing here is pickled.
 """
 
 from __future__ import annotations
@@ -102,14 +105,16 @@ class Skill:
         return ForesightController(loop or self.loop(nthread), self.law, fcfg)
 
     def family(self, nthread: int | None = 1, scene=None):
-        """The continuation family (§4), on ``scene`` (None: the skill's own course);
-        one per (threads, scene) is kept."""
-        key = (nthread, id(scene))
-        if key not in self._families:
-            from terrain_runner.parameterize.train import load_family
+        """The continuation family (§4), built from this skill's pieces. On the skill's own
+        course (``scene`` None) one per thread count is kept; on another scene (a course
+        the runner crosses) a new one is built, since it simulates that scene."""
+        from terrain_runner.parameterize.train import load_family
 
-            self._families[key] = (load_family(self.folder, nthread=nthread, scene=scene), scene)
-        return self._families[key][0]
+        if scene is not None:
+            return load_family(self.folder, nthread=nthread, scene=scene)
+        if nthread not in self._families:
+            self._families[nthread] = load_family(self.folder, nthread=nthread)
+        return self._families[nthread]
 
     def transition(self, phase: str = "in") -> dict | None:
         """The learned transIn (``"in"``) or transOut (``"out"``), or None."""
@@ -118,11 +123,28 @@ class Skill:
         return load_transition(self.folder, phase)
 
 
-@functools.lru_cache(maxsize=16)
-def _cached(folder: str) -> Skill:
-    return Skill(folder)
+#: The skills loaded in this process: folder -> (its files' signature, the Skill).
+_LOADED: dict[str, tuple[tuple, Skill]] = {}
+
+
+def _signature(folder: Path) -> tuple:
+    """Each file's name, size and modification time: a skill learned again (a new
+    ``feedback.npz``, ``family.npz``, ...) is a new signature, and is read again."""
+    out = []
+    for f in sorted(folder.iterdir()):
+        if f.is_file():
+            st = f.stat()
+            out.append((f.name, st.st_size, st.st_mtime_ns))
+    return tuple(out)
 
 
 def load_skill(folder: str | Path) -> Skill:
-    """The :class:`Skill` of ``folder``, one per folder in this process."""
-    return _cached(str(Path(folder).resolve()))
+    """The :class:`Skill` of ``folder``, one per folder in this process, read again when
+    any of its files has changed since."""
+    path = Path(folder).resolve()
+    sig = _signature(path) if path.is_dir() else ()
+    got = _LOADED.get(str(path))
+    if got is None or got[0] != sig:
+        got = (sig, Skill(path))
+        _LOADED[str(path)] = got
+    return got[1]

@@ -131,11 +131,12 @@ class ClearingSkill:
     """One clearing skill's family on the course scene, and its held heights."""
 
     def __init__(self, folder: Path, scene, nthread: int = 1):
-        from terrain_runner.compose.artifact import load_transition
+        from terrain_runner.loader import load_skill
         from terrain_runner.parameterize.continuation import rbf_model
-        from terrain_runner.parameterize.train import family_model, load_family
+        from terrain_runner.parameterize.train import family_model
 
-        self.family = fam = load_family(folder, nthread=nthread, scene=scene)
+        sk = load_skill(folder)
+        self.family = fam = sk.family(nthread=nthread, scene=scene)
         t, Z, _ = family_model(folder, fam.dim)
         self._model = rbf_model(t, Z, fam.cfg.step)
         #: the heights its family holds (:meth:`read_held`)
@@ -143,8 +144,8 @@ class ClearingSkill:
         self.foresight = fam.setup.foresight_config()
         self.stance0 = int(fam.ref.stance[0])
         #: the learned transIn and transOut (``terrain-runner compose``), or None
-        self.transition = load_transition(folder, "in")
-        self.transition_out = load_transition(folder, "out")
+        self.transition = sk.transition("in")
+        self.transition_out = sk.transition("out")
 
     def transin(self, h: float, phase: str = "in") -> dict | None:
         """The learned transIn (or transOut) where it was learned for this height
@@ -188,8 +189,9 @@ class CourseRunner:
     """Crosses one course (see the module docstring)."""
 
     def __init__(self, course: Course, cfg: RunnerConfig | None = None):
+        from terrain_runner.loader import load_skill
         from terrain_runner.parameterize.continuation import plane_rbf
-        from terrain_runner.parameterize.train import family_model, load_family
+        from terrain_runner.parameterize.train import family_model
         from terrain_runner.plan.speed import StepLengthModel
         from terrain_runner.world.build import compile_scene, scene_obstacle_geoms
 
@@ -197,7 +199,7 @@ class CourseRunner:
         self.cfg = cfg = cfg or RunnerConfig()
         self.scene = compile_scene(course)
         run_dir = Path(cfg.skills_dir) / "run"
-        self.run = run = load_family(run_dir, nthread=cfg.threads, scene=self.scene)
+        self.run = run = load_skill(run_dir).family(nthread=cfg.threads, scene=self.scene)
         th, Z, val = family_model(run_dir, run.dim)
         self._run_model = plane_rbf(th, Z, (run.cfg.grid[1], run.cfg.grid[0]))
         #: the planner's speed bounds: those the run family holds (:func:`run_speed_bounds`)
