@@ -36,6 +36,9 @@ RANKS = {
     "terrain_runner.plan": 5,
     "terrain_runner.render.playback": 5,  # plays every stage's result
     "terrain_runner.compose": 6,  # composition and the online runner: every stage below
+    "terrain_runner.loader": 6,  # a skill assembled from every stage, its composition too
+    "terrain_runner.parallel": 1,  # runs named tasks; imports no stage
+    "terrain_runner.workers": 7,  # the lower stages' tasks, rebuilt with the loader
     "terrain_runner.cli": 7,
     "terrain_runner.evaluate": 7,
 }

@@ -101,8 +101,9 @@ def test_robustness_starts_are_the_same_on_one_and_two_workers():
 def test_harness_parts_run_as_the_whole_batch_does():
     """The foresight's samples follow each trial's row, so a condition split into parts
     (as the workers run it) is the same trials as the whole batch."""
-    from terrain_runner.feedback.evaluate import _noisy_starts, harness_part
+    from terrain_runner.feedback.evaluate import _noisy_starts
     from terrain_runner.loader import load_skill
+    from terrain_runner.workers import harness_part
 
     sk = load_skill(SKILLS / "jump")
     starts = _noisy_starts(sk.model, sk.reference, 6, np.random.default_rng(4), 1.0)
@@ -137,7 +138,7 @@ def test_feedback_harness_is_the_same_on_one_and_two_workers():
 
 
 def test_height_grid_points_are_the_same_on_one_and_two_workers():
-    fn = "terrain_runner.parameterize.evaluate:height_point"
+    fn = "terrain_runner.workers:height_point"
     tasks = [{"folder": str(SKILLS / "jump"), "h": h, "trials": 20, "seed": 1} for h in (0.3, 0.35)]
     a = map_tasks(fn, tasks, engine=Engine(workers=1), progress=False).results
     b = map_tasks(fn, tasks, engine=Engine(workers=2), progress=False).results
@@ -146,7 +147,7 @@ def test_height_grid_points_are_the_same_on_one_and_two_workers():
 
 
 def test_run_grid_points_are_the_same_on_one_and_two_workers():
-    fn = "terrain_runner.parameterize.run_evaluate:run_grid_point"
+    fn = "terrain_runner.workers:run_grid_point"
     tasks = [
         {"folder": str(SKILLS / "run"), "theta": th, "trials": 2, "cycles": 1, "seed": 0}
         for th in ([0.0, 3.5], [2.0, 4.0])

@@ -94,6 +94,7 @@ class TransitionLearner:
         self.best_f = np.inf
         self.history: list[dict] = []
         self.core_seconds = 0.0
+        self._gen_rng = np.random.default_rng([cfg.seed, 1, 0])
         self._es = self._new_es(np.zeros(problem.dim), cfg.sigma0)
 
     def _new_es(self, x0, sigma) -> cma.CMAEvolutionStrategy:
@@ -102,10 +103,15 @@ class TransitionLearner:
             "verb_log": 0,
             "verbose": -9,
             "popsize": self.cfg.popsize,
+            # each generation's samples from its own generator, not numpy's global one
+            # (which pycma seeds and draws from): two searches in one process, or one
+            # resumed beside another, draw what each would alone
+            "randn": lambda *shape: self._gen_rng.standard_normal(shape),
         }
         return cma.CMAEvolutionStrategy(np.asarray(x0, float), sigma, opts)
 
     def ask(self) -> np.ndarray:
+        self._gen_rng = np.random.default_rng([self.cfg.seed, 1, self.generation])
         return np.array(self._es.ask())
 
     def tell(self, X: np.ndarray, f: np.ndarray, success: np.ndarray) -> dict:

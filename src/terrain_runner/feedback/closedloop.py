@@ -14,6 +14,7 @@ are the robustness test's, never a help to the controller.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import mujoco
@@ -41,6 +42,8 @@ class FeedbackReference:
       phase: ``(K,)`` policy phase of each fragment.
       cyclic: the K fragments repeat (the run cycle).
       dt: physics step (s).
+      symmetric: the second half cycle is the first's mirror image
+        (:func:`symmetrized`): ã here, and the sensed s̃ of any loop built on it.
     """
 
     ctrl: np.ndarray
@@ -49,6 +52,7 @@ class FeedbackReference:
     phase: np.ndarray
     cyclic: bool
     dt: float
+    symmetric: bool = False
 
     @property
     def K(self) -> int:
@@ -69,6 +73,39 @@ class FeedbackReference:
     @property
     def start_state(self) -> np.ndarray:
         return self.states[0]
+
+
+def symmetrized(ref: FeedbackReference) -> FeedbackReference:
+    """The run's reference made left/right symmetric over its two half cycles.
+
+    A tracked cycle's halves are mirror images only up to the tracking's own
+    noise: its per-fragment laws learned apart then differ, and a right turn
+    is not a mirrored left turn (paper §4.1.2 mirrors the control). Here the
+    open-loop targets of fragment k and k + K/2 are averaged in the first
+    half's frame, ã_k ← ½(ã_k + P_a ã_{k+K/2}), and the second half is their
+    mirror, ã_{k+K/2} = P_a ã_k. The sensed reference of a loop built on it is
+    made symmetric the same way (:class:`ClosedLoop`). The states s̃ stay the
+    tracked ones (the start state and the time and space scales use them).
+    """
+    K = ref.K
+    if not ref.cyclic or K % 2:
+        raise ValueError("a symmetric reference needs a cyclic one of an even number of fragments")
+    h = K // 2
+    if not np.array_equal(ref.stance[h:], 1 - ref.stance[:h]):
+        raise ValueError(f"the half cycles' stance sides are not mirrored: {ref.stance.tolist()}")
+    a = 0.5 * (ref.ctrl[:h] + skeleton.mirror_action(ref.ctrl[h:]))
+    ctrl = np.concatenate([a, skeleton.mirror_action(a)])
+    return dataclasses.replace(ref, ctrl=ctrl, symmetric=True)
+
+
+def _symmetric_sensed(v: np.ndarray, sign: np.ndarray) -> np.ndarray:
+    """Control points ``(2n + 1, d)`` of one cycle made mirror-symmetric over its halves."""
+    n = (len(v) - 1) // 2
+    out = np.array(v, float)
+    first = 0.5 * (v[:n] + v[n : 2 * n] * sign)
+    out[:n], out[n : 2 * n] = first, first * sign
+    out[2 * n] = out[0]
+    return out
 
 
 def stance_schedule(contacts: np.ndarray, K: int, F: int) -> np.ndarray:
@@ -255,6 +292,13 @@ class ClosedLoop:
             # the cycle, so that the policy is steered to a periodic s̃
             w = (idx / idx[-1])[:, None]
             self._s_ref = [v - w * (v[-1] - v[0]) for v in self._s_ref]
+        if ref.symmetric:
+            if (len(idx) - 1) % 2:
+                raise ValueError("a symmetric reference needs an even number of control points")
+            self._s_ref = [
+                _symmetric_sensed(v, mirror_sign(parts))
+                for v, parts in zip(self._s_ref, structure.sensors, strict=True)
+            ]
         self.steps_simulated = 0
 
     def frame_at(self, g: float) -> float:

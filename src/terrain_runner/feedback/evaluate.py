@@ -31,7 +31,6 @@ from terrain_runner.feedback.setup import (
     require_policy,
     skill_folder,
 )
-from terrain_runner.loader import load_skill
 from terrain_runner.parallel import worker_threads
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.evaluate import _write_json
@@ -276,12 +275,11 @@ def _noise_result(ep, ok, crit, cycle_steps: int) -> dict:
 HARNESS_CHUNK = 25
 
 
-def harness_part(
-    folder: str, starts, row0: int, fragments: int, push_start=None, push_force=None
-) -> dict:
-    """Some trials of one harness condition under the skill's controller (a task): rows
-    ``row0 ...`` of the condition's batch, with their own samples (``row0``)."""
-    sk = load_skill(folder)
+def harness_part(sk, starts, row0: int, fragments: int, push_start=None, push_force=None) -> dict:
+    """Some trials of one harness condition under the skill's controller: rows ``row0 ...``
+    of the condition's batch, with their own samples (``row0``). ``sk`` is the skill
+    (:class:`terrain_runner.loader.Skill`); the task that runs this on a worker is
+    :func:`terrain_runner.workers.harness_part`."""
     loop = sk.loop(nthread=worker_threads())
     ctl = sk.controller(loop=loop)
     _G, _window, task = _harness_task(sk.name, loop)
@@ -332,10 +330,12 @@ def _foresight_metrics(
     The run succeeds by surviving 20 cycles; a clearing skill by its task check
     over its clip (:class:`~terrain_runner.feedback.clearing.ClearingTask`).
     """
-    sk = load_skill(folder)
-    skill, model, ref, setup = sk.name, sk.model, sk.reference, sk.setup
-    policy, fcfg = sk.law, sk.foresight
-    loop = sk.loop(nthread=worker_threads())
+    from terrain_runner.feedback.foresight import ForesightConfig
+
+    skill, _track, model, ref, setup = load_setup(Path(folder))
+    policy = FeedbackPolicy.load(Path(folder) / POLICY_FILE, setup.structure)
+    fcfg = setup.foresight_config() or ForesightConfig(enabled=False)
+    loop = make_loop(skill, model, ref, setup, nthread=worker_threads())
     cycle_steps = ref.K * ref.F
     G, window, task = _harness_task(skill, loop)
     rng = np.random.default_rng(seed)
@@ -388,7 +388,7 @@ def _foresight_metrics(
     from terrain_runner.parallel import SERIAL, map_tasks
 
     mapped = map_tasks(
-        "terrain_runner.feedback.evaluate:harness_part", tasks, engine=engine or SERIAL,
+        "terrain_runner.workers:harness_part", tasks, engine=engine or SERIAL,
         desc=f"{skill}: law + foresight", progress=progress is not None,
         label=lambda i, t: f"{i} ({conditions[where[i]][0]}, trials {t['row0']}+)",
     )  # fmt: skip

@@ -16,7 +16,11 @@ step of sampled foresight"; after Liu, van de Panne and Yin 2016). Each round:
    that holds 1 of 24 starts against 24 of 24; docs/feedback.md); the teacher
    executes that label, so the states it visits stay near the law's;
 3. one ridge regression per reference fragment k fits δa = M_k δs/σ_s + â_k
-   (Eqs. 1-3, full rank) to all labels so far.
+   (Eqs. 1-3, full rank) to all labels so far. On a symmetric reference
+   (:func:`~terrain_runner.feedback.closedloop.symmetrized`) fragments k and
+   k + K/2 share one fit on both half cycles' labels, each already mirrored
+   into the right-stance frame: M_{k+K/2} = P_s M_k P_a in the world's terms,
+   twice the labels per gain, and a right turn that is a mirrored left one.
 
 Labels that follow the current law converge with it, where best-of-N labels
 around zero are mostly noise (ALGORITHMS.md §1's imitation table). The law is
@@ -158,8 +162,24 @@ class GuidedLaw:
     def refit(self) -> FeedbackPolicy:
         if not self.data_k:
             return FeedbackPolicy.zero(self.loop.structure)
-        Ms, As = _fit(self.data_x, self.data_y, self.data_k, self.loop.ref.K, self.cfg.ridge)
+        K = self.loop.ref.K
+        if self.symmetric:  # one fit per pair (k, k + K/2), labels pooled
+            h = K // 2
+            ks = [np.asarray(k) % h for k in self.data_k]
+            Ms, As = _fit(self.data_x, self.data_y, ks, h, self.cfg.ridge)
+            Ms, As = Ms + Ms, As + As
+        else:
+            Ms, As = _fit(self.data_x, self.data_y, self.data_k, K, self.cfg.ridge)
         return FeedbackPolicy(self.loop.structure, tuple(Ms), np.array(As))
+
+    @property
+    def symmetric(self) -> bool:
+        """The two half cycles share their laws (a symmetric reference)."""
+        return bool(getattr(self.loop.ref, "symmetric", False))
+
+    def _settings(self) -> dict:
+        """What the labels depend on: the label settings and the reference's symmetry."""
+        return {**self.cfg.label_settings(), "symmetric": self.symmetric}
 
     def step(self, tick=None) -> dict:
         """One round: label the teacher's fragments around the current law, then refit."""
@@ -231,7 +251,7 @@ class GuidedLaw:
     def save(self, path) -> None:
         meta = {
             "version": CHECKPOINT_VERSION,
-            "settings": self.cfg.label_settings(),
+            "settings": self._settings(),
             "history": self.history,
             "core_seconds": self.core_seconds,
             "sim_steps": self.sim_steps,
@@ -255,7 +275,9 @@ class GuidedLaw:
             meta = json.loads(str(z["meta"]))
             if meta.get("version") != CHECKPOINT_VERSION:
                 return False
-            if meta.get("settings") != self.cfg.label_settings():
+            settings = dict(meta.get("settings") or {})
+            settings.setdefault("symmetric", False)  # checkpoints from before the symmetric law
+            if settings != self._settings():
                 return False
             block = z["block"]
             nb = int(block.max()) + 1 if len(block) else 0

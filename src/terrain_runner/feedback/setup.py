@@ -74,6 +74,10 @@ def load_setup(folder: Path):
             F=F,
             dt=model.opt.timestep,
         )
+        if setup.symmetric:
+            from terrain_runner.feedback.closedloop import symmetrized
+
+            ref = symmetrized(ref)
     else:
         from terrain_runner.feedback.clearing import clearing_reference
 

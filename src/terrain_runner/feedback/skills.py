@@ -42,6 +42,9 @@ class FeedbackSetup:
     distill: dict | None = None  # DistillConfig settings for method "distill"
     guided: dict | None = None  # GuidedLawConfig settings for method "guided"
     foresight: dict | None = None  # ForesightConfig settings: the law runs under foresight
+    #: A cyclic skill's reference made left/right symmetric and its per-fragment
+    #: law shared by the two half cycles (M_{k+K/2} = P_s M_k P_a; :func:`~terrain_runner.feedback.closedloop.symmetrized`).
+    symmetric: bool = False
 
     @property
     def per_fragment(self) -> bool:
@@ -67,6 +70,7 @@ class FeedbackSetup:
             "distill": self.distill,
             "guided": self.guided,
             "foresight": self.foresight,
+            "symmetric": self.symmetric,
         }
 
 
@@ -94,6 +98,7 @@ def setup_for(
         "mirror",
         "control_steps",
         "learn",
+        "symmetric",
     }
     if unknown:
         raise InputError(recipe_path, f"feedback: unknown keys {sorted(unknown)}")
@@ -133,6 +138,16 @@ def setup_for(
             ForesightConfig.from_dict(foresight)
     except (TypeError, ValueError) as e:
         raise InputError(recipe_path, f"feedback: {e}") from None
+    symmetric = o.get("symmetric", False)
+    if not isinstance(symmetric, bool):
+        raise InputError(
+            recipe_path, f"feedback: symmetric must be true or false, got {symmetric!r}"
+        )
+    if symmetric and (not SKILL_RULES[skill].cyclic or method == "cma"):
+        raise InputError(
+            recipe_path,
+            "feedback: symmetric is for a cyclic skill with a per-fragment law (guided)",
+        )
     return FeedbackSetup(
         structure,
         learn,
@@ -142,6 +157,7 @@ def setup_for(
         distill,
         guided,
         None if foresight is None else dict(foresight),
+        symmetric,
     )
 
 

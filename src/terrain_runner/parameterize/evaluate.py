@@ -41,15 +41,13 @@ def grid(lo: float, hi: float, step: float = GRID_STEP) -> np.ndarray:
     return np.round(lo + step * np.arange(n + 1), 6)
 
 
-def height_point(folder: str, h: float, trials: int, seed: int) -> dict:
-    """One grid height of the family (a task of :func:`parameterize_metrics`): its
-    interpolated member (Eq. 7) from ``trials`` noisy starts of ``seed``, under the
-    recipe's foresight and by the law alone."""
-    from terrain_runner.loader import load_skill
-    from terrain_runner.parallel import worker_threads
+def height_point(family, folder: str, h: float, trials: int, seed: int) -> dict:
+    """One grid height of ``family`` (of the skill in ``folder``): its interpolated member
+    (Eq. 7) from ``trials`` noisy starts of ``seed``, under the recipe's foresight and by
+    the law alone. A task of :func:`parameterize_metrics` runs it on a worker
+    (:func:`terrain_runner.workers.height_point`)."""
     from terrain_runner.parameterize.train import family_model
 
-    family = load_skill(folder).family(nthread=worker_threads())
     thetas, Z, _ = family_model(Path(folder), family.dim)
     predict = rbf_model(thetas, Z, family.cfg.step)
     starts = family.noisy_starts(trials, np.random.default_rng([seed, 7]))
@@ -79,13 +77,12 @@ def parameterize_metrics(
     (:mod:`terrain_runner.parallel`). Beyond the range the heights go out in waves of as
     many as there are workers, and stop at the first that fails: the same points for
     every engine."""
-    from terrain_runner.loader import load_skill
     from terrain_runner.parallel import SERIAL, map_tasks
-    from terrain_runner.parameterize.train import family_model
+    from terrain_runner.parameterize.train import family_model, load_family
 
     engine = engine or SERIAL
     folder = Path(folder).resolve()
-    family = load_skill(folder).family(nthread=None)
+    family = load_family(folder, nthread=None)
     thetas, _Z, _ = family_model(folder, family.dim)
     cfg = family.cfg
     fcfg = family.setup.foresight_config()
@@ -97,7 +94,7 @@ def parameterize_metrics(
         tasks = [{"folder": str(folder), "h": float(h), "trials": trials, "seed": seed}
                  for h in hs]  # fmt: skip
         res = map_tasks(
-            "terrain_runner.parameterize.evaluate:height_point", tasks, engine=engine,
+            "terrain_runner.workers:height_point", tasks, engine=engine,
             desc=desc, label=lambda i, t: f"{i} (h = {t['h']:g} m)",
             progress=progress is not None,
         )  # fmt: skip

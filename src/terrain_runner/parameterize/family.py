@@ -35,8 +35,8 @@ from terrain_runner.feedback.clearing import _SOLES, ClearingTask
 from terrain_runner.feedback.closedloop import FeedbackReference, perturb_states
 from terrain_runner.feedback.evaluate import JOINT_SIGMA, ROOT_VEL_SIGMA
 from terrain_runner.feedback.foresight import ForesightConfig, ForesightController
-from terrain_runner.feedback.policy import role_joint
-from terrain_runner.feedback.setup import make_loop
+from terrain_runner.feedback.policy import FeedbackPolicy, role_joint
+from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
 from terrain_runner.sim.simulation import split_state
 from terrain_runner.skills import SKILL_RULES
 
@@ -223,13 +223,10 @@ class HeightFamily:
         from terrain_runner.world.course import get_course
 
         self.folder = Path(self.folder)
-        from terrain_runner.loader import load_skill
-
-        sk = load_skill(self.folder)  # each piece read once per process (loader.py)
-        skill, track, model, ref, setup = sk.name, sk.track, sk.model, sk.reference, sk.setup
+        skill, track, model, ref, setup = load_setup(self.folder)
         self.skill, self.ref, self.setup = skill, ref, setup
         self.rules = SKILL_RULES[skill]
-        self.policy = sk.law
+        self.policy = FeedbackPolicy.load(self.folder / POLICY_FILE, setup.structure)
         self.course = get_course(track["config"]["course"])
         if len(self.course.obstacles) != 1:
             raise ValueError(f"{self.folder}: the skill's course must have one obstacle")

@@ -26,17 +26,15 @@ POINT_SUCCESS = 0.9
 CYCLES = 10
 
 
-def run_grid_point(folder: str, theta: list, trials: int, cycles: int, seed: int) -> dict:
-    """One (ϕ, v) of the run family's grid (a task of :func:`run_grid_metrics`): the
+def run_grid_point(family, folder: str, theta: list, trials: int, cycles: int, seed: int) -> dict:
+    """One (ϕ, v) of the run ``family``'s grid (of the skill in ``folder``): the
     interpolated member (Eq. 7) from ``trials`` noisy starts of ``seed``, under its
-    foresight and by the law alone."""
+    foresight and by the law alone. A task of :func:`run_grid_metrics` runs it on a
+    worker (:func:`terrain_runner.workers.run_grid_point`)."""
     from terrain_runner.feedback.foresight import ForesightConfig
-    from terrain_runner.loader import load_skill
-    from terrain_runner.parallel import worker_threads
     from terrain_runner.parameterize.continuation import plane_rbf
     from terrain_runner.parameterize.train import family_model
 
-    family = load_skill(folder).family(nthread=worker_threads())
     cfg = family.cfg
     thetas, Z, _ = family_model(Path(folder), family.dim)
     predict = plane_rbf(thetas, Z, (cfg.grid[1], cfg.grid[0]))
@@ -74,13 +72,12 @@ def run_grid_metrics(
 ) -> dict:  # fmt: skip
     """The run family on its (ϕ, v) lattice; each point a task on ``engine``
     (:mod:`terrain_runner.parallel`)."""
-    from terrain_runner.loader import load_skill
     from terrain_runner.parallel import SERIAL, map_tasks
-    from terrain_runner.parameterize.train import family_model
+    from terrain_runner.parameterize.train import family_model, load_family
 
     engine = engine or SERIAL
     folder = Path(folder).resolve()
-    family = load_skill(folder).family(nthread=None)
+    family = load_family(folder, nthread=None)
     cfg = family.cfg
     thetas, _Z, _ = family_model(folder, family.dim)
     t_cpu, t_wall = time.process_time(), time.perf_counter()
@@ -91,7 +88,7 @@ def run_grid_metrics(
         for theta in lattice
     ]  # fmt: skip
     res = map_tasks(
-        "terrain_runner.parameterize.run_evaluate:run_grid_point", tasks, engine=engine,
+        "terrain_runner.workers:run_grid_point", tasks, engine=engine,
         desc="run family grid", progress=progress is not None,
         label=lambda i, t: f"{i} (ϕ = {t['theta'][0]:g}°, v = {t['theta'][1]:g} m/s)",
     )  # fmt: skip

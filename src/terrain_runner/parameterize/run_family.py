@@ -47,7 +47,8 @@ from terrain_runner.character import skeleton
 from terrain_runner.feedback.closedloop import FeedbackReference, perturb_states
 from terrain_runner.feedback.evaluate import JOINT_SIGMA, ROOT_VEL_SIGMA
 from terrain_runner.feedback.foresight import ForesightConfig, ForesightController
-from terrain_runner.feedback.setup import make_loop
+from terrain_runner.feedback.policy import FeedbackPolicy
+from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
 from terrain_runner.motion import quat
 from terrain_runner.parameterize.family import time_scaled
 from terrain_runner.sim.rollout import BatchRollout
@@ -219,16 +220,13 @@ class RunFamily:
         the runner crosses, :mod:`terrain_runner.compose`); the same character."""
         self.folder = Path(folder)
         self.cfg = cfg
-        from terrain_runner.loader import load_skill
-
-        sk = load_skill(self.folder)  # each piece read once per process (loader.py)
-        skill, model, ref, setup = sk.name, sk.model, sk.reference, sk.setup
+        skill, _track, model, ref, setup = load_setup(self.folder)
         if scene is not None:
             model = scene
         if not ref.cyclic:
             raise ValueError(f"{self.folder}: a run family needs the cyclic run skill")
         self.skill, self.model, self.ref, self.setup = skill, model, ref, setup
-        self.policy = sk.law
+        self.policy = FeedbackPolicy.load(self.folder / POLICY_FILE, setup.structure)
         fdict = cfg.foresight if cfg.foresight is not None else setup.foresight
         self.foresight = ForesightConfig.from_dict(fdict)
         self.m = setup.structure.m
