@@ -330,11 +330,9 @@ def _foresight_metrics(
     The run succeeds by surviving 20 cycles; a clearing skill by its task check
     over its clip (:class:`~terrain_runner.feedback.clearing.ClearingTask`).
     """
-    from terrain_runner.feedback.foresight import ForesightConfig
-
     skill, _track, model, ref, setup = load_setup(Path(folder))
     policy = FeedbackPolicy.load(Path(folder) / POLICY_FILE, setup.structure)
-    fcfg = setup.foresight_config() or ForesightConfig(enabled=False)
+    fcfg = setup.foresight_config()  # not None: feedback_metrics sends only such skills here
     loop = make_loop(skill, model, ref, setup, nthread=worker_threads())
     cycle_steps = ref.K * ref.F
     G, window, task = _harness_task(skill, loop)
