@@ -16,9 +16,9 @@ piece once, when first asked for:
 A worker of :mod:`terrain_runner.parallel` is passed a folder and a seed and calls
 :func:`load_skill`, which keeps one :class:`Skill` per folder in the process (read
 again when a file in the folder changes): a worker that runs many tasks of one
-skill reads it once, and so does a family built many times (one per course the
-runner crosses), since :func:`~terrain_runner.parameterize.train.load_family` takes
-its pieces from here. Nothing here is pickled.
+skill reads it once. Nothing here is pickled. The loader assembles a skill from
+every stage, so the stages themselves do not import it: their workers' tasks live in
+:mod:`terrain_runner.workers`.
 """
 
 from __future__ import annotations

@@ -175,7 +175,7 @@ class GuidedLaw:
     @property
     def symmetric(self) -> bool:
         """The two half cycles share their laws (a symmetric reference)."""
-        return bool(getattr(self.loop.ref, "symmetric", False))
+        return self.loop.ref.symmetric
 
     def _settings(self) -> dict:
         """What the labels depend on: the label settings and the reference's symmetry."""
