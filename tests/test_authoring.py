@@ -35,3 +35,42 @@ def test_smooth_lateral_com_removes_the_sideways_jump():
     y1 = forward_kinematics(smooth_lateral_com(clip)).com[:, 1]
     assert np.abs(np.diff(y1)).max() < np.abs(np.diff(y0)).max()
     assert abs(y1.mean() - y0.mean()) < 0.01
+
+
+def test_stride_scaled_shortens_the_stride_with_planted_feet():
+    from terrain_runner.motion.authoring import stride_scaled
+
+    clip = smooth_lateral_com(load_clip("run").symmetric_cycle())
+    out = stride_scaled(clip, gamma=0.7)
+    speed = lambda c: (c.qpos[-1, 0] - c.qpos[0, 0]) / c.duration  # noqa: E731
+    assert abs(speed(out) - 0.7 * speed(clip)) < 1e-9
+    kin0, kin = forward_kinematics(clip), forward_kinematics(out)
+    x0 = clip.qpos[0, 0]
+    for side in ("right", "left"):
+        for site in ("ankle", "toe", "heel"):
+            p0, p = kin0.site(f"{side}_{site}"), kin.site(f"{side}_{site}")
+            # every foot point's forward coordinate is the scaled one, its height kept
+            np.testing.assert_allclose(p[:, 0] - x0, 0.7 * (p0[:, 0] - x0), atol=0.04)
+            np.testing.assert_allclose(p[:, 2], p0[:, 2], atol=0.04)
+    # the upper body keeps its joint angles
+    for name in ("chest", "neck", "right_shoulder", "left_elbow"):
+        j = skeleton.JOINT_BY_NAME[name]
+        s = slice(j.qpos_adr, j.qpos_adr + j.nq)
+        np.testing.assert_allclose(out.qpos[:, s], clip.qpos[:, s], atol=1e-3)
+    # while a foot is planted in the source it is planted in the result
+    stance = clip_contacts(kin0, bodies=skeleton.FOOT_BODIES).masks()
+    for i, side in enumerate(("right", "left")):
+        vx = np.diff(kin.site(f"{side}_heel")[:, 0]) * clip.fps
+        planted = stance[:-1, i] & stance[1:, i]
+        assert planted.sum() >= 3
+        assert np.abs(vx[planted]).max() < 0.5 * np.abs(vx).max()
+    assert "stride x0.7" in out.source
+
+
+def test_stride_scaled_refuses_a_bad_gamma():
+    import pytest
+
+    from terrain_runner.motion.authoring import stride_scaled
+
+    with pytest.raises(ValueError, match="gamma"):
+        stride_scaled(load_clip("run"), gamma=0.0)

@@ -329,3 +329,84 @@ def test_parameterize_and_evaluate_run_on_a_tiny_box(tmp_path, capsys):
     assert "--speed" in capsys.readouterr().err
     after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     assert after == before
+
+
+def test_augmented_action_set_adds_zero_law_rows_that_z_moves():
+    """``parameterize.actions``: the stance ankle joins a_r, a_l and the foresight; the law
+    itself is unchanged, and an ankle offset in z reaches the stance ankle's PD target."""
+    from terrain_runner.character import skeleton
+
+    with pytest.raises(ValueError, match="unknown action role"):
+        RunFamilyConfig.from_dict({"actions": ["stance_toe"]})
+    cfg = RunFamilyConfig.from_dict({"actions": ["stance_ankle"], "validation_trials": 2})
+    assert cfg.to_dict()["actions"] == ["stance_ankle"]
+    fam = RunFamily(RUN, cfg, nthread=2)
+    base = RunFamily(RUN, RunFamilyConfig(validation_trials=2), nthread=2)
+    assert fam.m == base.m + 3 and fam.dim == base.dim + 6
+    assert fam.setup.structure.actions[-1] == "stance_ankle"
+    for Mk, Mk0 in zip(fam.policy.M, base.policy.M, strict=True):
+        np.testing.assert_array_equal(Mk[: base.m], Mk0)
+        np.testing.assert_array_equal(Mk[base.m :], 0)
+    np.testing.assert_array_equal(fam.policy.a_hat[:, : base.m], base.policy.a_hat)
+    # the last three entries of the action vector are the right (stance) ankle's ctrl
+    ank = skeleton.JOINT_BY_NAME["right_ankle"]
+    np.testing.assert_array_equal(
+        fam.setup.structure.action_index[-3:], np.arange(ank.ctrl_adr, ank.ctrl_adr + 3)
+    )
+    z = fam.zero()
+    z[base.m + 1] = 0.2  # a_r's ankle pitch
+    ctl = fam.controller((2.0, fam.c_v), z)
+    np.testing.assert_allclose(ctl.policy.a_hat[fam.ref.stance == 0, -2], 0.2)
+    np.testing.assert_allclose(ctl.policy.a_hat[fam.ref.stance == 1, -2], 0.0)
+    from terrain_runner.parameterize.run_family import augmented
+
+    with pytest.raises(ValueError, match="repeat"):
+        augmented(fam.setup, fam.policy, ("stance_ankle",))
+
+
+def test_blended_references_interpolate_controls_and_states(run_family):
+    """Stride bases blend linearly: ã and velocities by weight, quaternions stay unit."""
+    import dataclasses
+
+    from terrain_runner.parameterize.run_family import blended, scale_states
+    from terrain_runner.sim.simulation import split_state
+
+    fam = run_family
+    a = fam.ref
+    b = dataclasses.replace(a, ctrl=a.ctrl + 0.1, states=scale_states(fam.model, a.states, 1.2))
+    assert blended(fam.model, a, b, 0.0) is a
+    mid = blended(fam.model, a, b, 0.5)
+    np.testing.assert_allclose(mid.ctrl, a.ctrl + 0.05)
+    _, qa, va = split_state(fam.model, a.states)
+    _, qm, vm = split_state(fam.model, mid.states)
+    np.testing.assert_allclose(vm, 1.1 * va)
+    np.testing.assert_allclose(
+        qm[:, :3], qa[:, :3] * 0.5 + split_state(fam.model, b.states)[1][:, :3] * 0.5
+    )
+    np.testing.assert_allclose(np.linalg.norm(qm[:, 3:7], axis=1), 1.0)
+    np.testing.assert_array_equal(mid.states[:, 0], a.states[:, 0])
+    other = dataclasses.replace(a, stance=1 - a.stance)
+    with pytest.raises(ValueError, match="stance"):
+        blended(fam.model, a, other, 0.5)
+
+
+def test_stride_bases_must_be_tracked_at_other_strides(tmp_path):
+    """A stride base is the run tracked again with ``stride_scaled``: a copy of the
+    family's own reference under another γ label runs no faster, and is refused."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(RUN, run, ignore=shutil.ignore_patterns("*checkpoint*", "*.png"))
+    base = run / "strides" / "long"
+    shutil.copytree(RUN, base, ignore=shutil.ignore_patterns("*checkpoint*", "*.png"))
+    text = (base / "recipe.yaml").read_text()
+    edit = "  - smooth_vertical_com: {harmonics: 4}\n"
+    assert edit in text
+    (base / "recipe.yaml").write_text(
+        text.replace(edit, edit + "  - stride_scaled: {gamma: 1.2}\n")
+    )
+    from terrain_runner.parameterize.run_family import recipe_gamma
+
+    assert recipe_gamma(base) == 1.2 and recipe_gamma(run) == 1.0
+    with pytest.raises(ValueError, match="do not grow"):
+        RunFamily(run, RunFamilyConfig(strides=("strides/long",)), nthread=1)

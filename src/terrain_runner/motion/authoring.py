@@ -10,7 +10,7 @@ import numpy as np
 
 from terrain_runner.motion.clip import MotionClip
 from terrain_runner.motion.kinematics import forward_kinematics
-from terrain_runner.motion.retarget import cleanup_clip
+from terrain_runner.motion.retarget import _IK, cleanup_clip
 
 
 def _fourier_smooth(y: np.ndarray, harmonics: int) -> np.ndarray:
@@ -75,6 +75,51 @@ def smooth_vertical_com(clip: MotionClip, *, harmonics: int = 4) -> MotionClip:
         qpos=q, source=f"{clip.source} [vertical CoM smoothed, {harmonics} harmonic(s)]"
     )
     return cleanup_clip(edited)
+
+
+#: Sites :func:`stride_scaled` places: the root and each foot's ankle, toe and heel.
+_STRIDE_SITES = (
+    "root", "right_ankle", "right_toe", "right_heel", "left_ankle", "left_toe", "left_heel",
+)  # fmt: skip
+
+
+def stride_scaled(clip: MotionClip, *, gamma: float, iterations: int = 40) -> MotionClip:
+    """The run with its stride γ times as long, at the same cadence (a longer or shorter step).
+
+    Every forward (x) coordinate of the root and of the feet's ankle, toe and
+    heel is scaled by γ about the first frame's root, so that a planted foot
+    stays planted and the root goes γ times as fast; heights and lateral
+    positions are kept. The legs reach the new foot positions by IK (``mink``),
+    with the root's pose held and the clip's own posture as regularizer; the
+    upper body keeps its joint angles. The clip must face +x (a
+    ``symmetric_cycle`` faces it so). Pair it with ``time_scaled`` for another
+    cadence: speed = γ · stride / (β · cycle).
+
+    The returned clip's ``source`` records γ and the IK's worst foot miss (m).
+    """
+    if not 0.3 <= gamma <= 2.0:
+        raise ValueError(f"stride_scaled: gamma must be in [0.3, 2.0], got {gamma}")
+    kin = forward_kinematics(clip)
+    pts = kin.sites(_STRIDE_SITES)
+    x0 = float(clip.qpos[0, 0])
+    target = pts.copy()
+    target[..., 0] = x0 + gamma * (pts[..., 0] - x0)
+    q = np.array(clip.qpos, float)
+    q[:, 0] = x0 + gamma * (q[:, 0] - x0)
+    ik = _IK(_STRIDE_SITES, damping=1e-3, max_iterations=iterations, tolerance=1e-5)
+    n = len(_STRIDE_SITES)
+    pos_cost = np.r_[10.0, np.ones(n - 1)]
+    ori_cost = np.r_[10.0, np.zeros(n - 1)]
+    out = np.empty_like(q)
+    for t in range(len(q)):
+        wxyz = np.tile(q[t, 3:7], (n, 1))
+        out[t] = ik.solve(
+            q[t], target[t], wxyz, pos_cost, ori_cost, posture_q=q[t], posture_cost=1e-2
+        )
+        out[t, :7] = q[t, :7]  # the root's pose is the scaled clip's
+    got = forward_kinematics(out, fps=clip.fps).sites(_STRIDE_SITES)
+    miss = float(np.linalg.norm(got[:, 1:] - target[:, 1:], axis=-1).max())
+    return clip.replace(qpos=out, source=f"{clip.source} [stride x{gamma:g}, IK miss {miss:.3f} m]")
 
 
 def ballistic_flight(clip: MotionClip, *, gravity: float = 9.81, min_frames: int = 2) -> MotionClip:

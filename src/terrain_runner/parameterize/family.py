@@ -157,14 +157,14 @@ def time_scaled(model, ref: FeedbackReference, F_new: int) -> FeedbackReference:
     cols = np.stack([np.interp(t_new, t_old, st[:, i]) for i in range(st.shape[1])], 1)
     cols[:, 0] = st[0, 0] + ref.dt * np.arange(len(t_new))
     _, q, v = split_state(model, cols)
-    for adr in _quat_adrs(model):
+    for adr in quat_adrs(model):
         q[:, adr : adr + 4] /= np.linalg.norm(q[:, adr : adr + 4], axis=1, keepdims=True)
     v /= beta
     states = np.concatenate([cols[:, :1], q, v], 1)
     return dataclasses.replace(ref, ctrl=new_ctrl.reshape(K, F_new, nu), states=states)
 
 
-def _quat_adrs(model) -> list[int]:
+def quat_adrs(model) -> list[int]:
     """qpos addresses of the root's and every ball joint's quaternion."""
     return [3] + [j.qpos_adr for j in skeleton.JOINTS if j.kind == skeleton.BALL]
 

@@ -58,6 +58,7 @@ def run_grid_point(family, folder: str, theta: list, trials: int, cycles: int, s
         "turn_error_deg": None if tu is None else abs(tu - theta[0]),
         "alpha": float(z[-2]),
         "beta": float(z[-1]),
+        "gamma": family.gamma(z),
         "step_frequency": m["step_frequency"],
         "centre": bool(np.isclose(thetas, theta, atol=1e-6).all(axis=1).any()),
         "physics_per_step": st.physics_per_step,

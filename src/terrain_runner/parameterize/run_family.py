@@ -12,7 +12,14 @@ augmented action set of §4.1.1, the numbers ``z``:
   reference state and to ã: joint angles and the root height move towards
   (α < 1) or away from their cycle means, the root's tilt towards upright,
   and every velocity scales by α;
-- β: the time scale of the reference: the cycle lasts β times as long.
+- β: the time scale of the reference: the cycle lasts β times as long;
+- γ (only with ``strides:``, before α and β): the stride of the reference at
+  the same cadence. The run is tracked again from its clip with the stride
+  scaled (the recipe edit ``stride_scaled``) into a few *stride bases*, each
+  with its own law; the member at γ runs on the reference and law linearly
+  interpolated between the two bases around it (:func:`blended`). α scales
+  joint amplitudes and cannot lengthen this character's stride by more than
+  5 %; γ changes it by what the bases were tracked at.
 
 The law's matrices M_k stay those of the base controller; the family changes
 what they act around. A turn is the frame the controller senses in turning
@@ -47,18 +54,18 @@ from terrain_runner.character import skeleton
 from terrain_runner.feedback.closedloop import FeedbackReference, perturb_states
 from terrain_runner.feedback.evaluate import JOINT_SIGMA, ROOT_VEL_SIGMA
 from terrain_runner.feedback.foresight import ForesightConfig, ForesightController
-from terrain_runner.feedback.policy import FeedbackPolicy
+from terrain_runner.feedback.policy import FeedbackPolicy, role_joint
 from terrain_runner.feedback.setup import POLICY_FILE, load_setup, make_loop
 from terrain_runner.motion import quat
-from terrain_runner.parameterize.family import time_scaled
+from terrain_runner.parameterize.family import quat_adrs, time_scaled
 from terrain_runner.sim.rollout import BatchRollout
 from terrain_runner.sim.simulation import split_state
 
 #: Bounds of α, β and of each a_r, a_l entry (rad).
 BOUNDS = {"alpha": (0.5, 1.5), "beta": (0.7, 1.5)}
 A_BOUND = 0.3
-#: CMA's per-coordinate step sizes: a_r, a_l (rad), α, β.
-STEP = {"a": 0.04, "alpha": 0.04, "beta": 0.04}
+#: CMA's per-coordinate step sizes: a_r, a_l (rad), α, β, γ.
+STEP = {"a": 0.04, "alpha": 0.04, "beta": 0.04, "gamma": 0.04}
 
 
 @dataclass(frozen=True)
@@ -92,6 +99,12 @@ class RunFamilyConfig:
         prediction needs to be solved without one); success a sample needs.
       speed_tol, turn_tol: a run succeeds within these of v* (m/s) and ϕ* (°).
       foresight: the foresight around each member's law; None: the recipe's.
+      actions: action roles added to the law's action set for z and the foresight
+        (e.g. ``["stance_ankle"]``: a push-off that can lengthen the stride). The
+        law's rows for them are zero; a_r, a_l and the foresight's samples cover them.
+      strides: run skill folders (relative to the family's folder) tracked from
+        the same clip with ``stride_scaled``, each with its own law: the stride
+        bases of z's γ. The family's own folder is the base at its recipe's γ.
       seed: seeds the noise and CMA.
     """
 
@@ -111,9 +124,13 @@ class RunFamilyConfig:
     turn_tol: float = 1.0
     weights: FamilyWeights = field(default_factory=FamilyWeights)
     foresight: dict | None = None
+    actions: tuple[str, ...] = ()
+    strides: tuple[str, ...] = ()
     seed: int = 0
 
     def __post_init__(self) -> None:
+        for role in self.actions:
+            role_joint(role)  # raises on an unknown role
         for name in ("speed", "turn", "grid"):
             lo, hi = getattr(self, name)
             if name != "grid" and not lo < hi:
@@ -133,7 +150,7 @@ class RunFamilyConfig:
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        for k in ("speed", "turn", "grid"):
+        for k in ("speed", "turn", "grid", "actions", "strides"):
             d[k] = list(d[k])
         return d
 
@@ -146,6 +163,9 @@ class RunFamilyConfig:
         for k in ("speed", "turn", "grid"):
             if k in d:
                 d[k] = tuple(float(v) for v in d[k])
+        for k in ("actions", "strides"):
+            if k in d:
+                d[k] = tuple(str(r) for r in d[k] or ())
         if "weights" in d:
             w = dict(d["weights"] or {})
             bad = set(w) - {f.name for f in dataclasses.fields(FamilyWeights)}
@@ -170,6 +190,62 @@ def mirror_z(z: np.ndarray, m: int) -> np.ndarray:
     out = z.copy()
     out[..., :m], out[..., m : 2 * m] = z[..., m : 2 * m], z[..., :m]
     return out
+
+
+def augmented(setup, policy: FeedbackPolicy, roles: tuple[str, ...]):
+    """The setup and law with ``roles`` appended to the action set (§4.1.1's augmentation).
+
+    The law's matrices get zero rows and â zero entries for the new roles, so
+    the law acts as before; the new entries are what z and the foresight's
+    samples move. A role already in the set is refused.
+    """
+    s = setup.structure
+    dup = sorted(set(roles) & set(s.actions))
+    if dup or len(set(roles)) != len(roles):
+        raise ValueError(
+            f"parameterize.actions: {dup or list(roles)} repeat the law's action set {list(s.actions)}"
+        )
+    structure = dataclasses.replace(s, actions=tuple(s.actions) + tuple(roles))
+    extra = structure.m - s.m
+    M = tuple(np.vstack([Mk, np.zeros((extra, Mk.shape[1]))]) for Mk in policy.M)
+    a_hat = np.hstack([policy.a_hat, np.zeros((len(policy.a_hat), extra))])
+    return (
+        dataclasses.replace(setup, structure=structure),
+        FeedbackPolicy(structure, M, a_hat),
+    )
+
+
+def recipe_gamma(folder: Path) -> float:
+    """The stride scale γ of a run folder's reference: its recipe's ``stride_scaled`` edit, or 1."""
+    from terrain_runner.tracking.recipe import load_recipe
+
+    g = [
+        kw.get("gamma")
+        for name, kw in load_recipe(Path(folder) / "recipe.yaml").edits
+        if name == "stride_scaled"
+    ]
+    return float(np.prod(g)) if g else 1.0
+
+
+def blended(model, a: FeedbackReference, b: FeedbackReference, w: float) -> FeedbackReference:
+    """``(1 − w) a + w b``: ã and the states, the root's and ball joints' quaternions renormalized.
+
+    Both references must share K, F and the stance sequence (stride bases of one clip)."""
+    if a.ctrl.shape != b.ctrl.shape or not np.array_equal(a.stance, b.stance):
+        raise ValueError("stride bases must share their fragments and stance sides")
+    if w == 0.0:
+        return a
+    ctrl = (1 - w) * a.ctrl + w * b.ctrl
+    t, q, v = split_state(model, (1 - w) * a.states + w * b.states)
+    _, qa, _ = split_state(model, a.states)
+    _, qb, _ = split_state(model, b.states)
+    for adr in quat_adrs(model):
+        qa4, qb4 = qa[:, adr : adr + 4], qb[:, adr : adr + 4]
+        sign = np.where((qa4 * qb4).sum(1, keepdims=True) < 0, -1.0, 1.0)
+        x = (1 - w) * qa4 + w * sign * qb4
+        q[:, adr : adr + 4] = x / np.linalg.norm(x, axis=1, keepdims=True)
+    states = np.concatenate([a.states[:, :1], q, v], 1)
+    return dataclasses.replace(a, ctrl=ctrl, states=states)
 
 
 def scale_states(model, states: np.ndarray, alpha: float) -> np.ndarray:
@@ -204,10 +280,11 @@ def scale_states(model, states: np.ndarray, alpha: float) -> np.ndarray:
 
 @dataclass
 class Member:
-    """One (α, β) variant's closed loop and its foresight controller's pieces."""
+    """One (α, β, γ) variant's closed loop, its reference and its law."""
 
     loop: object
     ref: FeedbackReference
+    policy: FeedbackPolicy
 
 
 class RunFamily:
@@ -225,8 +302,28 @@ class RunFamily:
             model = scene
         if not ref.cyclic:
             raise ValueError(f"{self.folder}: a run family needs the cyclic run skill")
+        policy = FeedbackPolicy.load(self.folder / POLICY_FILE, setup.structure)
+        if cfg.actions:
+            setup, policy = augmented(setup, policy, cfg.actions)
         self.skill, self.model, self.ref, self.setup = skill, model, ref, setup
-        self.policy = FeedbackPolicy.load(self.folder / POLICY_FILE, setup.structure)
+        self.policy = policy
+        #: the stride bases: γ, reference and law of each, ordered by γ (§ module docstring)
+        self.bases: list[tuple[float, FeedbackReference, FeedbackPolicy]] = []
+        if cfg.strides:
+            self.bases.append((recipe_gamma(self.folder), ref, policy))
+            for rel in cfg.strides:
+                f = self.folder / rel
+                _s, _t, _m, r_b, setup_b = load_setup(f)
+                if setup_b.structure.to_dict() != setup.structure.to_dict() and not cfg.actions:
+                    raise ValueError(f"{f}: its law's action or sensory set is not the family's")
+                p_b = FeedbackPolicy.load(f / POLICY_FILE, setup_b.structure)
+                if cfg.actions:
+                    _sb, p_b = augmented(setup_b, p_b, cfg.actions)
+                self.bases.append((recipe_gamma(f), r_b, p_b))
+            self.bases.sort(key=lambda b: b[0])
+            gs = [b[0] for b in self.bases]
+            if len(set(gs)) != len(gs):
+                raise ValueError(f"parameterize.strides: two bases have the same γ ({gs})")
         fdict = cfg.foresight if cfg.foresight is not None else setup.foresight
         self.foresight = ForesightConfig.from_dict(fdict)
         self.m = setup.structure.m
@@ -234,12 +331,15 @@ class RunFamily:
         self.per_frag = ref.F // (setup.control_steps or ref.F)
         self.rollout = BatchRollout(model, nthread=nthread)
         self._members: dict = {}
-        base = self.member(1.0, ref.F)
-        _, q, _ = split_state(model, ref.states[[0, -1]])
+        self.gamma0 = recipe_gamma(self.folder) if self.bases else 1.0
+        base = self.member(1.0, ref.F, self.gamma0)
         #: c_v (m/s) and c_f (steps/s) of Eq. 8's f* rule: the clip's speed and step rate.
-        self.c_v = float(np.linalg.norm(q[1, :2] - q[0, :2]) / ref.duration)
+        self.c_v = self._speed(ref)
         self.c_f = 2.0 / ref.duration
         self.theta0 = (0.0, round(self.c_v, 6))
+        self._base_speeds = [self._speed(r) for _g, r, _p in self.bases]
+        if np.any(np.diff(self._base_speeds) <= 0):
+            raise ValueError(f"stride bases' speeds {self._base_speeds} do not grow with γ")
         self._frame0 = base.loop.frame_heading
 
     # ---- the parameter vector z -------------------------------------------
@@ -248,26 +348,35 @@ class RunFamily:
         return (
             [f"a_r[{i}]" for i in range(self.m)]
             + [f"a_l[{i}]" for i in range(self.m)]
+            + (["gamma"] if self.bases else [])
             + ["alpha", "beta"]
         )
 
     @property
     def dim(self) -> int:
-        return 2 * self.m + 2
+        return 2 * self.m + 2 + bool(self.bases)
+
+    def gamma(self, z: np.ndarray) -> float:
+        """z's stride scale γ (the folder's own when the family has no stride bases)."""
+        return float(z[2 * self.m]) if self.bases else self.gamma0
 
     def zero(self) -> np.ndarray:
         z = np.zeros(self.dim)
         z[-2:] = 1.0
+        if self.bases:
+            z[2 * self.m] = self.gamma0
         return z
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         n = 2 * self.m
-        lo = np.r_[np.full(n, -A_BOUND), BOUNDS["alpha"][0], BOUNDS["beta"][0]]
-        hi = np.r_[np.full(n, A_BOUND), BOUNDS["alpha"][1], BOUNDS["beta"][1]]
+        g = [[self.bases[0][0]], [self.bases[-1][0]]] if self.bases else [[], []]
+        lo = np.r_[np.full(n, -A_BOUND), g[0], BOUNDS["alpha"][0], BOUNDS["beta"][0]]
+        hi = np.r_[np.full(n, A_BOUND), g[1], BOUNDS["alpha"][1], BOUNDS["beta"][1]]
         return lo, hi
 
     def steps(self) -> np.ndarray:
-        return np.r_[np.full(2 * self.m, STEP["a"]), STEP["alpha"], STEP["beta"]]
+        g = [STEP["gamma"]] if self.bases else []
+        return np.r_[np.full(2 * self.m, STEP["a"]), g, STEP["alpha"], STEP["beta"]]
 
     def free(self, theta=None) -> np.ndarray:
         """Entries of z optimized at θ: at ϕ = 0 a_l is a_r (symmetric control, §4.1.2)."""
@@ -288,24 +397,82 @@ class RunFamily:
         """Eq. 8's step frequency target (steps/s): (f*/c_f) = 0.2 (v*/c_v) + 0.8."""
         return self.c_f * (0.2 * v / self.c_v + 0.8)
 
+    def base_speed(self, gamma: float) -> float:
+        """The reference's speed (m/s) at stride scale γ, linear between the stride bases."""
+        if not self.bases:
+            return self.c_v
+        return float(np.interp(gamma, [b[0] for b in self.bases], self._base_speeds))
+
     def guess(self, theta) -> np.ndarray:
-        """A starting z from the f* rule alone: β = c_f/f*, α so that α/β = v*/c_v."""
+        """A starting z from the f* rule alone: β = c_f/f*; then γ (with stride bases) and α
+        so that the scaled reference runs at v*: α · speed(γ) / β = v*."""
         z = self.zero()
         beta = self.c_f / self.f_star(theta[1])
-        z[-1], z[-2] = beta, theta[1] / self.c_v * beta
+        z[-1] = beta
+        if self.bases:
+            gs = [b[0] for b in self.bases]
+            z[2 * self.m] = float(np.interp(theta[1] * beta, self._base_speeds, gs))
+        z[-2] = theta[1] * beta / self.base_speed(self.gamma(z))
         return self.clip(z, theta)
 
     def frames(self, beta: float) -> int:
         F, p = self.ref.F, self.per_frag
         return max(p, int(round(beta * F / p)) * p)
 
+    def stride_bases_record(self) -> list[dict]:
+        """Each stride base's γ, folder, reference speed and the compute of its track and
+        feedback stages (core-s, from its ``skill.json``): part of the family's cost."""
+        from terrain_runner.tracking import artifact
+
+        out = []
+        folders = [self.folder] + [self.folder / r for r in self.cfg.strides]
+        by_gamma = {recipe_gamma(f): f for f in folders}
+        for (g, _r, _p), v in zip(self.bases, self._base_speeds, strict=True):
+            f = by_gamma[g]
+            stages = artifact.read_skill_json(f)["stages"]
+            out.append(
+                {
+                    "gamma": g,
+                    "folder": str(f.relative_to(self.folder)) if f != self.folder else ".",
+                    "speed_mps": v,
+                    "step_length_m": v * self.ref.duration / 2,
+                    "core_seconds": {
+                        k: float(stages[k]["compute"]["core_seconds"])
+                        for k in ("track", "feedback")
+                        if k in stages
+                    },
+                }
+            )
+        return out
+
+    def _speed(self, ref: FeedbackReference) -> float:
+        _, q, _ = split_state(self.model, ref.states[[0, -1]])
+        return float(np.linalg.norm(q[1, :2] - q[0, :2]) / ref.duration)
+
     # ---- members ---------------------------------------------------------------
-    def member(self, alpha: float, F_new: int) -> Member:
-        key = (round(float(alpha), 4), int(F_new))
+    def at_stride(self, gamma: float) -> tuple[FeedbackReference, FeedbackPolicy]:
+        """The reference and law at stride scale γ: linear between the two bases around it."""
+        if not self.bases:
+            return self.ref, self.policy
+        gs = np.array([b[0] for b in self.bases])
+        gamma = float(np.clip(gamma, gs[0], gs[-1]))
+        i = int(np.clip(np.searchsorted(gs, gamma) - 1, 0, len(gs) - 2))
+        w = (gamma - gs[i]) / (gs[i + 1] - gs[i])
+        (_, ra, pa), (_, rb, pb) = self.bases[i], self.bases[i + 1]
+        if w == 1.0:
+            return rb, pb
+        M = tuple((1 - w) * Ma + w * Mb for Ma, Mb in zip(pa.M, pb.M, strict=True))
+        law = FeedbackPolicy(pa.structure, M, (1 - w) * pa.a_hat + w * pb.a_hat)
+        return blended(self.model, ra, rb, w), law
+
+    def member(self, alpha: float, F_new: int, gamma: float | None = None) -> Member:
+        gamma = self.gamma0 if gamma is None else gamma
+        key = (round(float(alpha), 4), int(F_new), round(float(gamma), 3))
         if key not in self._members:
             if len(self._members) > 64:
                 self._members.clear()
-            r = time_scaled(self.model, self.ref, int(F_new))
+            r, law = self.at_stride(key[2])
+            r = time_scaled(self.model, r, int(F_new))
             if key[0] != 1.0:  # ã and s̃ about their means (Eqs. 5-6)
                 cm = r.ctrl.reshape(-1, r.ctrl.shape[-1]).mean(0)
                 r = dataclasses.replace(
@@ -318,26 +485,26 @@ class RunFamily:
                 setup = dataclasses.replace(setup, control_steps=int(F_new) // self.per_frag)
             loop = make_loop(self.skill, self.model, r, setup, nthread=self.rollout.nthread)
             loop.rollout = self.rollout
-            self._members[key] = Member(loop, r)
+            self._members[key] = Member(loop, r, law)
         return self._members[key]
 
     def controller(self, theta, z: np.ndarray, foresight: ForesightConfig | None = None):
         """The :class:`ForesightController` of z at θ = (ϕ°, v): its loop turns at ϕ per step."""
         z = self.clip(z, theta)
-        mem = self.member(z[-2], self.frames(z[-1]))
+        mem = self.member(z[-2], self.frames(z[-1]), self.gamma(z))
         loop = mem.loop
         loop.heading_rate = np.deg2rad(theta[0]) / (self.K / 2)
         loop.frame_heading = self._frame0
-        a = np.array(self.policy.a_hat)
+        a = np.array(mem.policy.a_hat)
         a[mem.ref.stance == 0] += z[: self.m]
         a[mem.ref.stance == 1] += z[self.m : 2 * self.m]
-        policy = dataclasses.replace(self.policy, a_hat=a)
+        policy = dataclasses.replace(mem.policy, a_hat=a)
         return ForesightController(loop, policy, foresight or self.foresight)
 
     def start_states(self, z: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """The base run's noisy starts moved onto z's scaled reference (its α, β start)."""
         z = np.asarray(z, float)
-        mem = self.member(round(float(z[-2]), 4), self.frames(z[-1]))
+        mem = self.member(round(float(z[-2]), 4), self.frames(z[-1]), self.gamma(z))
         out = np.array(starts, float)
         return out + (mem.ref.start_state - self.ref.start_state)[None]
 

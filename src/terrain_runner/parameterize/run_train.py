@@ -77,6 +77,7 @@ def run_plane(args, folder: Path, family) -> int:
                     "c_v_mps": family.c_v,
                     "c_f_steps_per_s": family.c_f,
                 },
+                "stride_bases": family.stride_bases_record(),
                 "centres": [
                     {
                         "phi_deg": s.theta[0],
@@ -86,6 +87,7 @@ def run_plane(args, folder: Path, family) -> int:
                         "optimized": s.optimized,
                         "alpha": s.z[-2],
                         "beta": s.z[-1],
+                        "gamma": family.gamma(np.asarray(s.z)),
                     }
                     for s in solved
                 ],  # fmt: skip

@@ -151,11 +151,15 @@ def _ground_below(course: str, xy: np.ndarray) -> float:
 
 
 def _cycle_metrics(model, arrays, rep, F: int, kc: int) -> dict:
-    """Pick the simulated cycle that closes best; count its open-loop repeats."""
+    """Pick the simulated cycle that closes best; count its open-loop repeats.
+
+    The cycle starts on one of the clip's cycle boundaries (a multiple of ``kc``
+    fragments), where SAMCON's closure term made it repeatable, so that runs
+    tracked from one clip (the run family's stride bases) share their phase."""
     states = rep.frame_states
     K = len(states) - 1
     best = None
-    for i in range(0, K - kc + 1):
+    for i in range(0, K - kc + 1, kc):
         full = closure(states[i], states[i + kc], model)
         half = closure(states[i], states[i + kc // 2], model, mirror=True) if kc % 2 == 0 else None
         score = (

@@ -49,6 +49,7 @@ def _edits() -> dict[str, Callable[..., MotionClip]]:
         "smooth_lateral_com": lambda c, **kw: authoring.smooth_lateral_com(c, **kw),
         "smooth_vertical_com": lambda c, **kw: authoring.smooth_vertical_com(c, **kw),
         "ballistic_flight": lambda c, **kw: authoring.ballistic_flight(c, **kw),
+        "stride_scaled": lambda c, **kw: authoring.stride_scaled(c, **kw),
         "cleanup": lambda c: _cleanup(c),
         "face_course": lambda c, **kw: authoring.face_course(c, **kw),
         "pin_to_course": lambda c, **kw: authoring.pin_to_course(c, **kw),
