@@ -410,3 +410,84 @@ def test_stride_bases_must_be_tracked_at_other_strides(tmp_path):
     assert recipe_gamma(base) == 1.2 and recipe_gamma(run) == 1.0
     with pytest.raises(ValueError, match="do not grow"):
         RunFamily(run, RunFamilyConfig(strides=("strides/long",)), nthread=1)
+
+
+@pytest.fixture(scope="module")
+def stride_family(tmp_path_factory):
+    """The symmetric run law's folder with the short stride base (γ 0.67) of
+    ``docs/results/run_strides`` as its ``strides:``."""
+    root = tmp_path_factory.mktemp("strides") / "run"
+    shutil.copytree(RUN, root, ignore=shutil.ignore_patterns("*checkpoint*", "*.png", "family.npz"))
+    for f in ("recipe.yaml", "feedback.npz"):
+        shutil.copy(REPO / "docs" / "results" / "run_symmetric" / f, root / f)
+    shutil.copytree(REPO / "docs" / "results" / "run_strides" / "short", root / "strides" / "short")
+    cfg = RunFamilyConfig(strides=("strides/short",), validation_trials=2)
+    return RunFamily(root, cfg, nthread=2)
+
+
+def test_stride_bases_give_z_a_gamma_between_them(stride_family):
+    fam = stride_family
+    assert fam.names[2 * fam.m :] == ["gamma", "alpha", "beta"] and fam.dim == 2 * fam.m + 3
+    lo, hi = fam.bounds()
+    assert (lo[2 * fam.m], hi[2 * fam.m]) == (0.67, 1.0)
+    assert fam.gamma(fam.zero()) == 1.0
+    # the bases' own references run at their tracked speeds: the shorter stride is slower
+    assert fam._base_speeds[0] < 0.8 * fam._base_speeds[1]
+    # at a base, its own reference and law; between them, the blend
+    ref, law = fam.at_stride(0.67)
+    assert ref is fam.bases[0][1] and law is fam.bases[0][2]
+    assert fam.at_stride(1.0)[0] is fam.ref
+    mid_ref, mid_law = fam.at_stride(0.835)
+    np.testing.assert_allclose(mid_ref.ctrl, 0.5 * (fam.bases[0][1].ctrl + fam.ref.ctrl))
+    np.testing.assert_allclose(mid_law.M[3], 0.5 * (fam.bases[0][2].M[3] + fam.policy.M[3]))
+    # α stays 1: the stride is γ's (Eq. 8 cannot tell the two apart)
+    z = fam.zero()
+    z[-2] = 1.3
+    assert fam.clip(z)[-2] == 1.0 and not fam.free((0.0, 3.0))[-2]
+    # the f* rule's guess, and the walk's search start, take γ from the bases' speeds
+    g = fam.guess((0.0, 3.0))
+    assert 0.67 < fam.gamma(g) < 1.0
+    speed = np.interp(fam.gamma(g), [b[0] for b in fam.bases], fam._base_speeds)
+    assert speed / g[-1] == pytest.approx(3.0)  # α · speed(γ) / β = v*, α = 1
+    pred = fam.zero()
+    pred[0] = 0.05
+    s = fam.search_start((0.0, 3.0), pred)
+    assert s[0] == 0.05 and s[2 * fam.m] == g[2 * fam.m] and s[-1] == g[-1]
+
+
+def test_a_shorter_stride_runs_slower_at_the_same_cadence(stride_family):
+    """In physics: γ 0.67 at β = 1 runs well below the folder's own γ 1 (2 noisy starts, 3 cycles)."""
+    fam = stride_family
+    starts = fam.noisy_starts(2, np.random.default_rng(5))
+    speeds = {}
+    for g in (0.67, 1.0):
+        z = fam.zero()
+        z[2 * fam.m] = g
+        _, m = fam.run((0.0, 3.0), z, starts, 3)
+        assert m["survived"].all()
+        speeds[g] = float(np.mean(m["speed"]))
+    assert speeds[0.67] < speeds[1.0] - 0.8
+
+
+def test_the_walk_searches_from_the_familys_own_start_when_it_has_one(tmp_path):
+    """``search_start``: a family's prior on where the CMA search at θ begins (the stride
+    bases' γ and β); a walk whose prediction fails searches from there."""
+
+    class _Started(_Plane):
+        def __init__(self, cfg):
+            super().__init__(cfg)
+            self.asked = []
+
+        def search_start(self, theta, z):
+            self.asked.append(tuple(theta))
+            return self.truth(theta)  # a perfect prior
+
+    cfg = _plane_cfg(speed=(3.8, 4.8), turn=(-2.0, 2.0), grid=(0.5, 2.0), max_generations=2)
+    plain = continue_plane(_Plane(cfg), "predictor-corrector", tmp_path / "a.json")
+    fam = _Started(cfg)
+    walk = continue_plane(fam, "predictor-corrector", tmp_path / "b.json")
+    assert fam.asked  # the first point past θ_0 is not predicted exactly, so it searched
+    # from the prior, each search is confirmed at once: fewer samples, fewer generations
+    gens = lambda w: sum(s.generations for s in w.samples)  # noqa: E731
+    assert len(walk.solved) >= len(plain.solved)
+    assert gens(walk) < gens(plain)

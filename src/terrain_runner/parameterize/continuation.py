@@ -509,7 +509,9 @@ def continue_plane(
                     time.process_time() - t0, steps,
                 )  # fmt: skip
         rng = np.random.default_rng([cfg.seed, 2, index])
-        s = Searcher(family, theta, z0, rng, seed=cfg.seed * 1000 + index + 1)
+        start = getattr(family, "search_start", None)  # a family's own prior on where to search
+        z_s = z0 if start is None else start(theta, z0)
+        s = Searcher(family, theta, z_s, rng, seed=cfg.seed * 1000 + index + 1)
         check = fresh(index, 3)
         best_z, best_v = z0, -1.0 if predicted is None else predicted
         gens = 0

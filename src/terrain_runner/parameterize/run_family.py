@@ -379,15 +379,24 @@ class RunFamily:
         return np.r_[np.full(2 * self.m, STEP["a"]), g, STEP["alpha"], STEP["beta"]]
 
     def free(self, theta=None) -> np.ndarray:
-        """Entries of z optimized at θ: at ϕ = 0 a_l is a_r (symmetric control, §4.1.2)."""
+        """Entries of z optimized at θ: at ϕ = 0 a_l is a_r (symmetric control, §4.1.2);
+        with stride bases α stays 1 (the stride comes from γ, see :meth:`clip`)."""
         f = np.ones(self.dim, bool)
         if theta is not None and abs(theta[0]) < 1e-9:
             f[self.m : 2 * self.m] = False
+        if self.bases:
+            f[-2] = False
         return f
 
     def clip(self, z: np.ndarray, theta=None) -> np.ndarray:
         lo, hi = self.bounds()
         z = np.clip(np.asarray(z, float), lo, hi)
+        if self.bases:
+            # α and γ both change the speed, and Eq. 8 cannot tell them apart: a walk that
+            # kept α free held γ at its start and shrank α instead (to 0.75 at 3 m/s, where
+            # 42-83 % of runs held). With stride bases the stride is γ's, and α stays 1.
+            z = z.copy()
+            z[..., -2] = 1.0
         if theta is not None and abs(theta[0]) < 1e-9:
             z = z.copy()
             z[..., self.m : 2 * self.m] = z[..., : self.m]
@@ -397,22 +406,31 @@ class RunFamily:
         """Eq. 8's step frequency target (steps/s): (f*/c_f) = 0.2 (v*/c_v) + 0.8."""
         return self.c_f * (0.2 * v / self.c_v + 0.8)
 
-    def base_speed(self, gamma: float) -> float:
-        """The reference's speed (m/s) at stride scale γ, linear between the stride bases."""
-        if not self.bases:
-            return self.c_v
-        return float(np.interp(gamma, [b[0] for b in self.bases], self._base_speeds))
-
     def guess(self, theta) -> np.ndarray:
-        """A starting z from the f* rule alone: β = c_f/f*; then γ (with stride bases) and α
-        so that the scaled reference runs at v*: α · speed(γ) / β = v*."""
+        """A starting z from the f* rule alone: β = c_f/f*; then γ (with stride bases; α is
+        1) or α (without) so that the scaled reference runs at v* = α · speed(γ) / β."""
         z = self.zero()
         beta = self.c_f / self.f_star(theta[1])
         z[-1] = beta
         if self.bases:
             gs = [b[0] for b in self.bases]
             z[2 * self.m] = float(np.interp(theta[1] * beta, self._base_speeds, gs))
-        z[-2] = theta[1] * beta / self.base_speed(self.gamma(z))
+        else:
+            z[-2] = theta[1] * beta / self.c_v
+        return self.clip(z, theta)
+
+    def search_start(self, theta, z: np.ndarray) -> np.ndarray:
+        """Where the walk's CMA search at θ starts from the prediction z: with stride bases, γ
+        and β are the f*-rule guess's (:meth:`guess`, the bases' speeds inverted), the rest z's.
+
+        The walk extrapolates z from its centres, which all begin at the folder's own γ;
+        started there, 10 generations at γ's step (0.04) did not leave it, and the searches
+        slowed the cadence (β up to 1.14 at 3 m/s) where a shorter stride held better."""
+        if not self.bases:
+            return z
+        z = np.array(z, float)
+        g = self.guess(theta)
+        z[2 * self.m], z[-1] = g[2 * self.m], g[-1]
         return self.clip(z, theta)
 
     def frames(self, beta: float) -> int:
@@ -459,8 +477,8 @@ class RunFamily:
         i = int(np.clip(np.searchsorted(gs, gamma) - 1, 0, len(gs) - 2))
         w = (gamma - gs[i]) / (gs[i + 1] - gs[i])
         (_, ra, pa), (_, rb, pb) = self.bases[i], self.bases[i + 1]
-        if w == 1.0:
-            return rb, pb
+        if w in (0.0, 1.0):
+            return (ra, pa) if w == 0.0 else (rb, pb)
         M = tuple((1 - w) * Ma + w * Mb for Ma, Mb in zip(pa.M, pb.M, strict=True))
         law = FeedbackPolicy(pa.structure, M, (1 - w) * pa.a_hat + w * pb.a_hat)
         return blended(self.model, ra, rb, w), law
