@@ -450,9 +450,8 @@ def test_stride_bases_give_z_a_gamma_between_them(stride_family):
     speed = np.interp(fam.gamma(g), [b[0] for b in fam.bases], fam._base_speeds)
     assert speed / g[-1] == pytest.approx(3.0)  # α · speed(γ) / β = v*, α = 1
     pred = fam.zero()
-    pred[0] = 0.05
-    s = fam.search_start((0.0, 3.0), pred)
-    assert s[0] == 0.05 and s[2 * fam.m] == g[2 * fam.m] and s[-1] == g[-1]
+    pred[0] = 0.05  # the prediction's offsets suit its own γ: the prior has none
+    np.testing.assert_array_equal(fam.search_start((0.0, 3.0), pred), g)
 
 
 def test_a_shorter_stride_runs_slower_at_the_same_cadence(stride_family):
@@ -470,8 +469,8 @@ def test_a_shorter_stride_runs_slower_at_the_same_cadence(stride_family):
 
 
 def test_the_walk_searches_from_the_familys_own_start_when_it_has_one(tmp_path):
-    """``search_start``: a family's prior on where the CMA search at θ begins (the stride
-    bases' γ and β); a walk whose prediction fails searches from there."""
+    """``search_start``: a family's prior at θ (the stride bases' guess). A walk whose
+    prediction fails tries the prior next, and searches from it where it fails too."""
 
     class _Started(_Plane):
         def __init__(self, cfg):
@@ -486,7 +485,7 @@ def test_the_walk_searches_from_the_familys_own_start_when_it_has_one(tmp_path):
     plain = continue_plane(_Plane(cfg), "predictor-corrector", tmp_path / "a.json")
     fam = _Started(cfg)
     walk = continue_plane(fam, "predictor-corrector", tmp_path / "b.json")
-    assert fam.asked  # the first point past θ_0 is not predicted exactly, so it searched
+    assert fam.asked  # the first point past θ_0 is not predicted exactly: the prior is asked
     # from the prior, each search is confirmed at once: fewer samples, fewer generations
     gens = lambda w: sum(s.generations for s in w.samples)  # noqa: E731
     assert len(walk.solved) >= len(plain.solved)

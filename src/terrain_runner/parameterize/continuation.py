@@ -500,17 +500,21 @@ def continue_plane(
         steps = 0
         predicted = None
         z0 = family.clip(z0, theta)
-        if try_first:
-            predicted, n = family.validate(theta, z0, fresh(index, 1))
-            steps += n
-            if predicted >= cfg.target:
-                return Sample(
-                    list(theta), list(map(float, z0)), True, predicted, predicted, False, 0,
-                    time.process_time() - t0, steps,
-                )  # fmt: skip
-        rng = np.random.default_rng([cfg.seed, 2, index])
         start = getattr(family, "search_start", None)  # a family's own prior on where to search
-        z_s = z0 if start is None else start(theta, z0)
+        z_s = z0 if start is None else family.clip(start(theta, z0), theta)
+        if try_first:
+            # the prediction, then the family's prior where it has another: the first that
+            # holds is the sample, without a search
+            for z_try in [z0] + ([z_s] if not np.array_equal(z_s, z0) else []):
+                rate, n = family.validate(theta, z_try, fresh(index, 1))
+                steps += n
+                predicted = rate if predicted is None else max(predicted, rate)
+                if rate >= cfg.target:
+                    return Sample(
+                        list(theta), list(map(float, z_try)), True, rate, rate, False, 0,
+                        time.process_time() - t0, steps,
+                    )  # fmt: skip
+        rng = np.random.default_rng([cfg.seed, 2, index])
         s = Searcher(family, theta, z_s, rng, seed=cfg.seed * 1000 + index + 1)
         check = fresh(index, 3)
         best_z, best_v = z0, -1.0 if predicted is None else predicted

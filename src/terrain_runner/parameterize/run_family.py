@@ -420,18 +420,19 @@ class RunFamily:
         return self.clip(z, theta)
 
     def search_start(self, theta, z: np.ndarray) -> np.ndarray:
-        """Where the walk's CMA search at θ starts from the prediction z: with stride bases, γ
-        and β are the f*-rule guess's (:meth:`guess`, the bases' speeds inverted), the rest z's.
+        """The family's own prior at θ, tried after the walk's prediction z and searched from
+        where that fails: with stride bases, the f*-rule guess (:meth:`guess`: γ and β from
+        the bases' speeds, no offsets); without them, z itself.
 
-        The walk extrapolates z from its centres, which all begin at the folder's own γ;
-        started there, 10 generations at γ's step (0.04) did not leave it, and the searches
-        slowed the cadence (β up to 1.14 at 3 m/s) where a shorter stride held better."""
+        The walk extrapolates z from centres that all begin at the folder's own γ: its
+        offsets suit that γ and not another. Started from the prediction's γ, 10
+        generations at γ's step (0.04) did not leave it, and the searches slowed the
+        cadence (β up to 1.14 at 3 m/s) where a shorter stride held better; started from
+        the guess's γ and β with the prediction's offsets, the search at 3.5 m/s held 10
+        of 12 runs where the guess alone holds 12 of 12."""
         if not self.bases:
             return z
-        z = np.array(z, float)
-        g = self.guess(theta)
-        z[2 * self.m], z[-1] = g[2 * self.m], g[-1]
-        return self.clip(z, theta)
+        return self.guess(theta)
 
     def frames(self, beta: float) -> int:
         F, p = self.ref.F, self.per_frag
