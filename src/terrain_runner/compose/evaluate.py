@@ -92,8 +92,7 @@ def robustness(
         "paper_success_rate": {"jump": 0.87, "vault": 0.90, "drop-roll": 0.83}[skill],
         "failures": dict(Counter(r["reason"] for r in rows if not r["success"])),
         "median_realtime_factor": float(np.median([r["realtime_factor"] for r in rows])),
-        "core_seconds": time.process_time()
-        - c0
+        "core_seconds": time.process_time() - c0
         + (res.core_seconds if res.engine["engine"] != "in-process" else 0.0),
         "wall_seconds": time.perf_counter() - t0,
         "parallel": res.engine,
@@ -164,8 +163,7 @@ def random_courses(
         "completed": int(sum(r["completed"] for r in rows)),
         "completion_rate": float(np.mean([r["completed"] for r in rows])) if rows else None,
         "failures_by_obstacle_type": dict(fails),
-        "core_seconds": time.process_time()
-        - c0
+        "core_seconds": time.process_time() - c0
         + (res.core_seconds if res.engine["engine"] != "in-process" else 0.0),
         "wall_seconds": time.perf_counter() - t0,
         "parallel": res.engine,

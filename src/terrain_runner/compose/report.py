@@ -114,7 +114,8 @@ class CourseReport:
             "sim_seconds": _num(self.sim_seconds),
             "wall_seconds": _num(self.wall_seconds),
             "realtime_factor": _num(self.realtime_factor),
-            "wall_covers": "planner, controllers, foresight sampling and physics (not the video)",
+            "wall_covers": "planner, controllers, foresight sampling and physics "
+            "(not the video)",
             "threads": int(self.threads),
             "one_thread": self.one_thread,
             "physics_steps": int(self.physics_steps),

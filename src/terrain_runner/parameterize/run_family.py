@@ -236,7 +236,7 @@ def blended(model, a: FeedbackReference, b: FeedbackReference, w: float) -> Feed
     if w == 0.0:
         return a
     ctrl = (1 - w) * a.ctrl + w * b.ctrl
-    t, q, v = split_state(model, (1 - w) * a.states + w * b.states)
+    _, q, v = split_state(model, (1 - w) * a.states + w * b.states)
     _, qa, _ = split_state(model, a.states)
     _, qb, _ = split_state(model, b.states)
     for adr in quat_adrs(model):
@@ -303,6 +303,7 @@ class RunFamily:
         if not ref.cyclic:
             raise ValueError(f"{self.folder}: a run family needs the cyclic run skill")
         policy = FeedbackPolicy.load(self.folder / POLICY_FILE, setup.structure)
+        own_sets = setup.structure.to_dict()
         if cfg.actions:
             setup, policy = augmented(setup, policy, cfg.actions)
         self.skill, self.model, self.ref, self.setup = skill, model, ref, setup
@@ -314,7 +315,7 @@ class RunFamily:
             for rel in cfg.strides:
                 f = self.folder / rel
                 _s, _t, _m, r_b, setup_b = load_setup(f)
-                if setup_b.structure.to_dict() != setup.structure.to_dict() and not cfg.actions:
+                if setup_b.structure.to_dict() != own_sets:
                     raise ValueError(f"{f}: its law's action or sensory set is not the family's")
                 p_b = FeedbackPolicy.load(f / POLICY_FILE, setup_b.structure)
                 if cfg.actions:
