@@ -310,8 +310,10 @@ class RunFamily:
         self.policy = policy
         #: the stride bases: γ, reference and law of each, ordered by γ (§ module docstring)
         self.bases: list[tuple[float, FeedbackReference, FeedbackPolicy]] = []
+        #: the folder's own γ (1 without stride bases: z has no γ then)
+        self.gamma0 = recipe_gamma(self.folder) if cfg.strides else 1.0
         if cfg.strides:
-            self.bases.append((recipe_gamma(self.folder), ref, policy))
+            self.bases.append((self.gamma0, ref, policy))
             for rel in cfg.strides:
                 f = self.folder / rel
                 _s, _t, _m, r_b, setup_b = load_setup(f)
@@ -332,7 +334,6 @@ class RunFamily:
         self.per_frag = ref.F // (setup.control_steps or ref.F)
         self.rollout = BatchRollout(model, nthread=nthread)
         self._members: dict = {}
-        self.gamma0 = recipe_gamma(self.folder) if self.bases else 1.0
         base = self.member(1.0, ref.F, self.gamma0)
         #: c_v (m/s) and c_f (steps/s) of Eq. 8's f* rule: the clip's speed and step rate.
         self.c_v = self._speed(ref)
