@@ -67,6 +67,25 @@ def test_stride_scaled_shortens_the_stride_with_planted_feet():
     assert "stride x0.7" in out.source
 
 
+def test_stride_scaled_lower_root_reaches_a_long_stride():
+    """Past the legs' reach with the root's height held, lowering the root brings the feet there."""
+    import re
+
+    from terrain_runner.motion.authoring import stride_scaled
+
+    clip = smooth_lateral_com(load_clip("run").symmetric_cycle())
+    held = stride_scaled(clip, gamma=1.3)
+    low = stride_scaled(clip, gamma=1.3, lower_root=True)
+    miss = lambda c: float(re.search(r"IK miss ([0-9.]+) m", c.source).group(1))  # noqa: E731
+    assert miss(held) > 0.15  # out of reach: the source says so
+    assert miss(low) < 0.5 * miss(held)
+    # the root is only lowered; its forward and lateral position and its orientation are kept
+    np.testing.assert_allclose(low.qpos[:, [0, 1, 3, 4, 5, 6]], held.qpos[:, [0, 1, 3, 4, 5, 6]])
+    assert np.all(low.qpos[:, 2] <= held.qpos[:, 2] + 1e-12)
+    assert (held.qpos[:, 2] - low.qpos[:, 2]).max() > 0.05
+    assert "root lowered" in low.source
+
+
 def test_stride_scaled_refuses_a_bad_gamma():
     import pytest
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -245,3 +246,26 @@ def test_evaluate_courses_and_compose_reject_bad_input(capsys, tmp_path):
     assert "skill.json" in _error(capsys, "compose", str(tmp_path))
     assert "clearing skill" in _error(capsys, "compose", "run")
     assert "--step" in _error(capsys, "evaluate", "jump", "--stage", "compose", "--step", "0")
+    assert "--step" in _error(capsys, "evaluate", "jump", "--stage", "placement", "--step", "-1")
+    assert "clearing skill" in _error(capsys, "evaluate", "run", "--stage", "placement")
+
+
+def test_placement_reports_the_takeoff_miss_per_approach():
+    """The placement table: one start per approach here (step = span), each a real runner
+    crossing; the errors are the runs' own actual − planned take-off distances."""
+    from terrain_runner.compose.evaluate import PLACEMENT_APPROACHES, placement
+
+    out = placement("jump", 3.0, Path("skills"), span=3.0)
+    assert [r["start_distance_m"] for r in out["runs"]] == list(PLACEMENT_APPROACHES)
+    for a, run in zip(PLACEMENT_APPROACHES, out["runs"], strict=True):
+        row = out["by_approach"][f"{a:g}"]
+        assert row["starts"] == 1
+        if run["actual_takeoff_distance"] is None:
+            assert row["reached_takeoff"] == 0 and row["median_abs_error_m"] is None
+        else:
+            err = abs(run["actual_takeoff_distance"] - run["planned_takeoff_distance"])
+            assert row["reached_takeoff"] == 1
+            assert row["median_abs_error_m"] == pytest.approx(err)
+            assert row["p95_abs_error_m"] == pytest.approx(err)
+    # the runner reaches the jump's take-off from 8 m (it clears the default course's step)
+    assert out["by_approach"]["8"]["reached_takeoff"] == 1

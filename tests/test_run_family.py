@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -366,7 +367,6 @@ def test_augmented_action_set_adds_zero_law_rows_that_z_moves():
 
 def test_blended_references_interpolate_controls_and_states(run_family):
     """Stride bases blend linearly: ã and velocities by weight, quaternions stay unit."""
-    import dataclasses
 
     from terrain_runner.parameterize.run_family import blended, scale_states
     from terrain_runner.sim.simulation import split_state
@@ -490,3 +490,76 @@ def test_the_walk_searches_from_the_familys_own_start_when_it_has_one(tmp_path):
     gens = lambda w: sum(s.generations for s in w.samples)  # noqa: E731
     assert len(walk.solved) >= len(plain.solved)
     assert gens(walk) < gens(plain)
+
+
+class _Strided(_Plane):
+    """A plane family that holds only up to ``reach`` m/s; γ = v / 4 is its prior's stride,
+    and the bases it was walked with span γ in [0.67, 1] (a long base reaches further)."""
+
+    def __init__(self, cfg, reach, kept=(0.67, 1.0)):
+        super().__init__(cfg)
+        self.reach, self.kept = reach, kept
+
+    def simulate(self, theta, Z, starts):
+        r = super().simulate(theta, Z, starts)
+        if theta[1] > self.reach:
+            r["ok"] = np.zeros_like(r["ok"])
+        return r
+
+    def guess(self, theta):
+        return np.r_[self.truth(theta), theta[1] / 4.0]
+
+    def gamma(self, z):
+        return float(z[-1])
+
+    def kept_stride_range(self, old_strides):
+        return self.kept
+
+
+def test_a_walk_keeps_its_solved_samples_when_a_long_stride_base_is_added(tmp_path):
+    """``migrated_walk``: with a base added outside the old bases' γ range, the walk's
+    solved samples stand; its failures where the prior's γ is past that range are
+    retired (still paid for) and their points walked again; a base inside it starts over."""
+    from terrain_runner.parameterize.continuation import Walk
+
+    ck = tmp_path / "walk.json"
+    cfg = _plane_cfg(speed=(3.5, 4.5), turn=(-2.0, 2.0), max_generations=4, strides=("short",))
+    first = continue_plane(_Strided(cfg, reach=4.0), "predictor-corrector", ck)
+    failed = [tuple(s.theta) for s in first.samples if not s.solved]
+    assert failed and all(v > 4.0 for _p, v in failed)
+    paid = first.totals()["core_seconds"]
+    cfg2 = dataclasses.replace(cfg, strides=("short", "long"))
+    fam = _Strided(cfg2, reach=4.5)
+    walk = continue_plane(fam, "predictor-corrector", ck)
+    assert [tuple(s.theta) for s in walk.retired] == failed
+    assert {tuple(s.theta) for s in first.solved} <= {tuple(s.theta) for s in walk.solved}
+    assert {(0.0, 4.5), (2.0, 4.5)} <= {tuple(s.theta) for s in walk.solved}
+    assert walk.totals()["core_seconds"] >= paid and walk.totals()["retired"] == len(failed)
+    assert Walk.from_dict(walk.to_dict()).retired == walk.retired  # the checkpoint keeps them
+    # a base inside the walked γ range changes solved members: the walk starts afresh
+    ck2 = tmp_path / "walk2.json"
+    ck2.write_text(ck.read_text().replace('"long"', '"mid"'))
+    cfg3 = dataclasses.replace(cfg, strides=("short", "long", "mid"))
+    again = continue_plane(_Strided(cfg3, reach=4.5, kept=None), "predictor-corrector", ck2)
+    assert not again.retired and again.samples[0].theta == [0.0, 3.8]
+
+
+def test_kept_stride_range_is_the_old_bases_span_when_new_ones_lie_outside(tmp_path):
+    from types import SimpleNamespace
+
+    for name, edit in (("", ""), ("short", "{gamma: 0.67}"), ("long", "{gamma: 1.2}"),
+                       ("mid", "{gamma: 0.8}")):  # fmt: skip
+        f = tmp_path / name
+        f.mkdir(exist_ok=True)
+        edits = f"  - stride_scaled: {edit}\n" if edit else "  - symmetric_cycle: {}\n"
+        (f / "recipe.yaml").write_text(
+            f"skill: run\nclip: deepmimic/humanoid3d_run.txt\nedits:\n{edits}cyclic: true\n"
+        )
+    fam = lambda *s: SimpleNamespace(  # noqa: E731
+        cfg=RunFamilyConfig(strides=s), gamma0=1.0, folder=tmp_path
+    )
+    kept = RunFamily.kept_stride_range
+    assert kept(fam("short", "long"), ["short"]) == (0.67, 1.0)
+    assert kept(fam("short", "mid"), ["short"]) is None  # γ 0.8 lies inside [0.67, 1]
+    assert kept(fam("long"), ["short"]) is None  # an old base dropped
+    assert kept(fam("short"), []) is None

@@ -7,6 +7,7 @@ its module is imported only when asked for:
 * ``feedback``: :func:`terrain_runner.feedback.evaluate.run_feedback`;
 * ``parameterize``: :func:`terrain_runner.parameterize.evaluate.run_parameterize`;
 * ``compose``: :func:`terrain_runner.compose.evaluate.run_compose`;
+* ``placement``: :func:`terrain_runner.compose.evaluate.run_placement`;
 * ``evaluate courses`` (no stage): :func:`terrain_runner.compose.evaluate.run_courses`.
 """
 
@@ -21,6 +22,7 @@ STAGE_RUNNERS = {
     "feedback": ("terrain_runner.feedback.evaluate", "run_feedback"),
     "parameterize": ("terrain_runner.parameterize.evaluate", "run_parameterize"),
     "compose": ("terrain_runner.compose.evaluate", "run_compose"),
+    "placement": ("terrain_runner.compose.evaluate", "run_placement"),
 }
 
 STAGES = tuple(STAGE_RUNNERS)
@@ -33,6 +35,8 @@ STAGE_HELP = {
     "plot; the run: its family on the 0.5 m/s x 2° grid of speed x turning",
     "compose": "the paper's robustness test: the runner from d in [30, 100] m every --step "
     "to the skill's obstacle at its default height",
+    "placement": "the planner's take-off placement on flat ground: the skill's obstacle 8, 15 "
+    "and 30 m ahead, moved every --step (default here 0.5 m) over one run cycle",
 }
 
 
@@ -87,9 +91,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--step",
         type=float,
-        default=0.1,
         metavar="D",
-        help="compose: start distances every D m in [30, 100] (default 0.1: 701 starts)",
+        help="compose: start distances every D m in [30, 100] (default 0.1: 701 starts); "
+        "placement: the obstacle moved every D m over one cycle (default there 0.5)",
     )
     p.add_argument(
         "--height",

@@ -4,6 +4,11 @@
   obstacle at its default height (that of its clip) at x = d, the runner starting at x = 0, for every d in [30, 100] m
   every D (0.1 m: 701 starts). ``success_rate``: the fraction of starts whose obstacle
   is cleared and the run regained (the obstacle report's ``success``).
+- ``terrain-runner evaluate SKILL --stage placement [--step D]``: the planner's
+  take-off placement on flat ground (§6). The obstacle stands 8, 15 and 30 m ahead,
+  each moved by 0, D, 2D ... over one run cycle, so that every gait phase at the plan
+  is seen. Reported per approach length: the median and 95th percentile of
+  |actual − planned take-off distance|, over the starts that reach the take-off.
 - ``terrain-runner evaluate courses --count N --seed S``: N random courses
   (:func:`~terrain_runner.world.course.random_course`) with each skill's heights drawn
   from what its family holds; ``completion_rate`` and the failures by obstacle type.
@@ -100,6 +105,68 @@ def robustness(
     }
 
 
+#: The placement test's approach lengths (m): the obstacle this far from the start.
+PLACEMENT_APPROACHES = (8.0, 15.0, 30.0)
+
+
+def placement(
+    skill: str, step: float, skills_dir: Path, *, height: float | None = None, engine=None,
+    span: float = 3.0, progress: bool = False,
+) -> dict:  # fmt: skip
+    """How far the runner misses a planned take-off spot (module docstring): for each of
+    :data:`PLACEMENT_APPROACHES` A, the obstacle at A, A + step, ... below A + span (3 m:
+    about one run cycle, two steps), each start a :func:`robustness_start`."""
+    from terrain_runner.parallel import SERIAL, map_tasks
+    from terrain_runner.plan.speed import StepLengthModel
+
+    skills_dir = Path(skills_dir).resolve()
+    h = _h0(skills_dir / skill) if height is None else float(height)
+    offsets = start_distances(step, 0.0, span)
+    offsets = offsets[offsets < span - 1e-9]
+    t0, c0 = time.perf_counter(), time.process_time()
+    tasks = [
+        {"skill": skill, "height": h, "d": float(a + o), "skills_dir": str(skills_dir)}
+        for a in PLACEMENT_APPROACHES
+        for o in offsets
+    ]
+    res = map_tasks(
+        "terrain_runner.compose.evaluate:robustness_start", tasks, engine=engine or SERIAL,
+        desc=f"placement {skill}", label=lambda i, t: f"{i} (d = {t['d']:g} m)",
+        progress=progress, cost=lambda t: t["d"],
+    )  # fmt: skip
+    rows = res.results
+    by = {}
+    for a in PLACEMENT_APPROACHES:
+        mine = [r for r, t in zip(rows, tasks, strict=True) if a <= t["d"] < a + span]
+        err = np.array([
+            r["actual_takeoff_distance"] - r["planned_takeoff_distance"]
+            for r in mine if r["actual_takeoff_distance"] is not None
+        ])  # fmt: skip
+        by[f"{a:g}"] = {
+            "starts": len(mine),
+            "reached_takeoff": int(len(err)),
+            "median_abs_error_m": float(np.median(np.abs(err))) if len(err) else None,
+            "p95_abs_error_m": float(np.percentile(np.abs(err), 95)) if len(err) else None,
+            "mean_error_m": float(err.mean()) if len(err) else None,
+        }
+    model = StepLengthModel.from_skill(skills_dir / "run")
+    return {
+        "skill": skill,
+        "stage": "placement",
+        "height_m": h,
+        "approaches_m": list(PLACEMENT_APPROACHES),
+        "step_m": step,
+        "span_m": float(span),
+        "step_length_model": {"a": float(model.a), "b": float(model.b)},
+        "by_approach": by,
+        "core_seconds": time.process_time() - c0
+        + (res.core_seconds if res.engine["engine"] != "in-process" else 0.0),
+        "wall_seconds": time.perf_counter() - t0,
+        "parallel": res.engine,
+        "runs": rows,
+    }
+
+
 def held_ranges(skills_dir: Path) -> dict[str, tuple[float, float]]:
     """Each clearing skill's heights for random courses: what its family holds, else (it
     holds none, or it was not measured) its own clip's height alone."""
@@ -179,28 +246,63 @@ def _write(args, out: dict) -> None:
         print(f"wrote {args.json}", file=sys.stderr)
 
 
-def run_compose(args: argparse.Namespace) -> int:
-    """``evaluate SKILL --stage compose``."""
+def _clearing_folder(args, stage: str) -> Path:
     from terrain_runner.feedback.setup import skill_folder
 
     folder = skill_folder(args.skill)
     if not (folder / "skill.json").is_file():
         raise InputError(folder, "no skill folder here (expected skill.json)")
-    skill = folder.name
-    if skill not in CLEARING_SKILLS:
+    if folder.name not in CLEARING_SKILLS:
         raise InputError(
-            folder, f"--stage compose measures a clearing skill ({', '.join(CLEARING_SKILLS)})"
+            folder, f"--stage {stage} measures a clearing skill ({', '.join(CLEARING_SKILLS)})"
         )
-    if not args.step > 0:
+    if args.step is not None and not args.step > 0:
         raise InputError("--step", f"expected a positive distance in m, got {args.step}")
+    return folder
+
+
+def run_placement(args: argparse.Namespace) -> int:
+    """``evaluate SKILL --stage placement``: the take-off placement table."""
     from terrain_runner.parallel import Engine
 
+    folder = _clearing_folder(args, "placement")
+    step = 0.5 if args.step is None else args.step
+    out = placement(
+        folder.name, step, folder.parent, height=args.height, engine=Engine.from_args(args),
+        progress=not getattr(args, "quiet", False),
+    )  # fmt: skip
+    m = out["step_length_model"]
+    print(
+        f"{folder.name} take-off placement, l(v) = {m['a']:.3f} v + {m['b']:.3f} m, "
+        f"{len(out['runs'])} starts:",
+        file=sys.stderr,
+    )
+    for a, r in out["by_approach"].items():
+        med, p95 = r["median_abs_error_m"], r["p95_abs_error_m"]
+        txt = "none reached it" if med is None else f"median {med:.2f} m, p95 {p95:.2f} m"
+        print(
+            f"  {a:>3s} m approach: {r['reached_takeoff']}/{r['starts']} reached the take-off; "
+            f"|actual - planned| {txt}",
+            file=sys.stderr,
+        )
+    _write(args, out)
+    return 0
+
+
+def run_compose(args: argparse.Namespace) -> int:
+    """``evaluate SKILL --stage compose``."""
+    from terrain_runner.parallel import Engine
+
+    folder = _clearing_folder(args, "compose")
+    skill = folder.name
+    step = 0.1 if args.step is None else args.step
+
     out = robustness(
-        skill, args.step, folder.parent, height=args.height, engine=Engine.from_args(args),
+        skill, step, folder.parent, height=args.height, engine=Engine.from_args(args),
         progress=not getattr(args, "quiet", False),
     )  # fmt: skip
     print(
-        f"{skill} composed ({out['height_m']:g} m), {out['starts']} starts d in [30, 100] m every {args.step:g} m: "
+        f"{skill} composed ({out['height_m']:g} m), {out['starts']} starts d in [30, 100] m every {step:g} m: "
         f"success_rate {out['success_rate']:.3f} (paper {out['paper_success_rate']}); "
         f"failures {out['failures']}",
         file=sys.stderr,

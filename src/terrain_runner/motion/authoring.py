@@ -83,7 +83,9 @@ _STRIDE_SITES = (
 )  # fmt: skip
 
 
-def stride_scaled(clip: MotionClip, *, gamma: float, iterations: int = 40) -> MotionClip:
+def stride_scaled(
+    clip: MotionClip, *, gamma: float, lower_root: bool = False, iterations: int = 40
+) -> MotionClip:
     """The run with its stride γ times as long, at the same cadence (a longer or shorter step).
 
     Every forward (x) coordinate of the root and of the feet's ankle, toe and
@@ -94,6 +96,12 @@ def stride_scaled(clip: MotionClip, *, gamma: float, iterations: int = 40) -> Mo
     upper body keeps its joint angles. The clip must face +x (a
     ``symmetric_cycle`` faces it so). Pair it with ``time_scaled`` for another
     cadence: speed = γ · stride / (β · cycle).
+
+    A longer stride than the clip's may put the feet out of the legs' reach
+    with the root's height held. With ``lower_root`` the IK may also lower the
+    root (its height costs 1 % of its forward and lateral position, in the
+    pelvis frame), as a runner does who lengthens his stride; the root's
+    forward and lateral position and its orientation stay the scaled clip's.
 
     The returned clip's ``source`` records γ and the IK's worst foot miss (m).
     """
@@ -108,7 +116,8 @@ def stride_scaled(clip: MotionClip, *, gamma: float, iterations: int = 40) -> Mo
     q[:, 0] = x0 + gamma * (q[:, 0] - x0)
     ik = _IK(_STRIDE_SITES, damping=1e-3, max_iterations=iterations, tolerance=1e-5)
     n = len(_STRIDE_SITES)
-    pos_cost = np.r_[10.0, np.ones(n - 1)]
+    pos_cost = np.ones((n, 3))
+    pos_cost[0] = (10.0, 10.0, 0.1) if lower_root else 10.0
     ori_cost = np.r_[10.0, np.zeros(n - 1)]
     out = np.empty_like(q)
     for t in range(len(q)):
@@ -116,10 +125,17 @@ def stride_scaled(clip: MotionClip, *, gamma: float, iterations: int = 40) -> Mo
         out[t] = ik.solve(
             q[t], target[t], wxyz, pos_cost, ori_cost, posture_q=q[t], posture_cost=1e-2
         )
+        z = min(out[t, 2], q[t, 2])  # a lowered root, never a raised one
         out[t, :7] = q[t, :7]  # the root's pose is the scaled clip's
+        if lower_root:
+            out[t, 2] = z
     got = forward_kinematics(out, fps=clip.fps).sites(_STRIDE_SITES)
     miss = float(np.linalg.norm(got[:, 1:] - target[:, 1:], axis=-1).max())
-    return clip.replace(qpos=out, source=f"{clip.source} [stride x{gamma:g}, IK miss {miss:.3f} m]")
+    drop = float((q[:, 2] - out[:, 2]).max())
+    low = f", root lowered up to {drop:.3f} m" if lower_root else ""
+    return clip.replace(
+        qpos=out, source=f"{clip.source} [stride x{gamma:g}, IK miss {miss:.3f} m{low}]"
+    )
 
 
 def ballistic_flight(clip: MotionClip, *, gravity: float = 9.81, min_frames: int = 2) -> MotionClip:

@@ -273,7 +273,8 @@ class _IK:
           q0: ``(nq,)`` start configuration.
           pos: ``(K, 3)`` target positions of the sites.
           quat_wxyz: ``(K, 4)`` target orientations (used where ``ori_cost > 0``).
-          pos_cost, ori_cost: ``(K,)`` costs for this frame (0 drops a term).
+          pos_cost, ori_cost: ``(K,)`` costs for this frame (0 drops a term);
+            ``pos_cost`` may be ``(K, 3)``, a cost per axis of each site's own frame.
           posture_q: ``(nq,)`` posture target; ``posture_cost`` its cost.
 
         Returns:
@@ -281,7 +282,7 @@ class _IK:
         """
         active = []
         for task, p, qw, pc, oc in zip(self.tasks, pos, quat_wxyz, pos_cost, ori_cost, strict=True):
-            if pc <= 0 and oc <= 0:
+            if np.all(np.asarray(pc) <= 0) and oc <= 0:
                 continue
             task.set_position_cost(pc)
             task.set_orientation_cost(oc)

@@ -72,6 +72,9 @@ class Walk:
     samples: list[Sample] = field(default_factory=list)
     finished_dirs: list[int] = field(default_factory=list)  # +1 / -1 once stopped
     steps: dict[str, float] = field(default_factory=dict)  # current step per direction
+    #: failed samples of the family before a change that may solve them (a new stride
+    #: base, :func:`migrated_walk`): no longer walked from or around, still paid for
+    retired: list[Sample] = field(default_factory=list)
 
     @property
     def solved(self) -> list[Sample]:
@@ -83,6 +86,7 @@ class Walk:
             "samples": [s.to_dict() for s in self.samples],
             "finished_dirs": list(self.finished_dirs),
             "steps": dict(self.steps),
+            **({"retired": [s.to_dict() for s in self.retired]} if self.retired else {}),
         }
 
     @classmethod
@@ -92,17 +96,23 @@ class Walk:
             [Sample(**s) for s in d["samples"]],
             list(d["finished_dirs"]),
             dict(d.get("steps") or {}),
+            [Sample(**s) for s in d.get("retired") or []],
         )
 
     def totals(self) -> dict:
-        return {
+        """Counts of the walk's samples; compute includes the retired ones."""
+        paid = self.samples + self.retired
+        out = {
             "samples": len(self.samples),
             "solved": len(self.solved),
-            "optimizations": sum(s.optimized for s in self.samples),
-            "generations": sum(s.generations for s in self.samples),
-            "core_seconds": sum(s.core_seconds for s in self.samples),
-            "sim_steps": sum(s.sim_steps for s in self.samples),
+            "optimizations": sum(s.optimized for s in paid),
+            "generations": sum(s.generations for s in paid),
+            "core_seconds": sum(s.core_seconds for s in paid),
+            "sim_steps": sum(s.sim_steps for s in paid),
         }
+        if self.retired:
+            out["retired"] = len(self.retired)
+        return out
 
 
 def rbf_model(thetas: np.ndarray, Z: np.ndarray, scale: float):
@@ -175,6 +185,49 @@ def load_walk(path: Path, meta: dict) -> Walk | None:
     if saved != meta:
         return None
     return Walk.from_dict(d["walk"])
+
+
+def migrated_walk(path: Path, meta: dict, family, say=None) -> Walk | None:
+    """The checkpointed plane walk carried over a family change that keeps its solved
+    samples' members, else None (then the walk starts afresh).
+
+    The one change handled: stride bases added to the run family
+    (``parameterize.strides``) outside the γ range the old bases span
+    (``family.kept_stride_range``). A member at a γ inside that range is interpolated
+    between the same two bases as before, so every solved sample holds as it did. A
+    failed sample whose point the family's prior now puts outside that range
+    (``family.guess``) is retired (:attr:`Walk.retired`), and its point is tried again;
+    its compute stays in the totals. Other failures stay failures.
+    """
+    if not path.is_file() or not hasattr(family, "kept_stride_range"):
+        return None
+    d = json.loads(path.read_text())
+    saved = dict(d.get("meta") or {})
+    old = dict(saved.pop("config", None) or {})
+    new = dict(meta.get("config") or {})
+    old_strides, new_strides = old.pop("strides", []), new.pop("strides", [])
+    rest = {k: v for k, v in meta.items() if k != "config"}
+    if saved != rest or old != new or old_strides == new_strides:
+        return None
+    kept = family.kept_stride_range(old_strides)
+    if kept is None:
+        return None
+    walk = Walk.from_dict(d["walk"])
+
+    def reopened(s: Sample) -> bool:
+        g = family.gamma(family.guess(s.theta))
+        return not s.solved and not kept[0] - 1e-9 <= g <= kept[1] + 1e-9
+
+    out = [s for s in walk.samples if reopened(s)]
+    walk.retired += out
+    walk.samples = [s for s in walk.samples if not reopened(s)]
+    if say:
+        say(
+            f"stride bases {old_strides} -> {new_strides}: members at γ in "
+            f"[{kept[0]:g}, {kept[1]:g}] unchanged; {len(out)} failed samples outside it "
+            f"retired, their points tried again"
+        )
+    return walk
 
 
 class Searcher:
@@ -481,13 +534,15 @@ def continue_plane(
         "dim": family.dim,
         "lattice": [list(p) for p in points],
     }
-    walk = load_walk(checkpoint, meta) or Walk(method)
-    if finish and walk.samples:  # end the walk where it stands
-        return walk
 
     def say(msg: str) -> None:
         if progress:
             progress(msg)
+
+    walk = load_walk(checkpoint, meta) or migrated_walk(checkpoint, meta, family, say)
+    walk = walk or Walk(method)
+    if finish and walk.samples:  # end the walk where it stands
+        return walk
 
     def fresh(index: int, kind: int) -> np.ndarray:
         return family.noisy_starts(

@@ -466,6 +466,21 @@ class RunFamily:
             )
         return out
 
+    def kept_stride_range(self, old_strides) -> tuple[float, float] | None:
+        """The γ range where a member of the family with stride bases ``old_strides``
+        (folders, as in the config) is the same in this one, or None if there is none.
+
+        The old bases must all be here, and no new base's γ may lie inside the range the
+        old ones span: a γ there is interpolated between the same two bases as before
+        (:meth:`at_stride`; :func:`.continuation.migrated_walk`)."""
+        old = set(old_strides)
+        if not old or not old <= set(self.cfg.strides):
+            return None
+        gs = [self.gamma0] + [recipe_gamma(self.folder / r) for r in old]
+        lo, hi = min(gs), max(gs)
+        added = [recipe_gamma(self.folder / r) for r in set(self.cfg.strides) - old]
+        return (lo, hi) if all(g < lo or g > hi for g in added) else None
+
     def _speed(self, ref: FeedbackReference) -> float:
         _, q, _ = split_state(self.model, ref.states[[0, -1]])
         return float(np.linalg.norm(q[1, :2] - q[0, :2]) / ref.duration)
