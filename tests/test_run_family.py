@@ -493,27 +493,45 @@ def test_the_walk_searches_from_the_familys_own_start_when_it_has_one(tmp_path):
 
 
 class _Strided(_Plane):
-    """A plane family that holds only up to ``reach`` m/s; γ = v / 4 is its prior's stride,
-    and the bases it was walked with span γ in [0.67, 1] (a long base reaches further)."""
+    """A plane family that holds only up to ``reach`` m/s. z carries γ = v / 4 as a fifth,
+    fixed entry (never searched; the walk's linear RBF predicts it exactly), and the
+    bases it was walked with span γ in [0.67, 1] (a long base reaches further)."""
 
-    def __init__(self, cfg, reach, kept=(0.67, 1.0)):
+    def __init__(self, cfg, reach, kept=((0.67, 1.0),)):
         super().__init__(cfg)
+        self.dim = 5
         self.reach, self.kept = reach, kept
 
+    def truth(self, theta):
+        return np.r_[super().truth(theta), theta[1] / 4.0]
+
+    def bounds(self):
+        return np.full(5, -10.0), np.full(5, 10.0)
+
+    def free(self, theta=None):
+        return np.r_[super().free(theta), False]
+
+    def steps(self):
+        return np.full(5, 0.05)
+
+    def clip(self, z, theta=None):
+        z = np.asarray(z, float)
+        return np.r_[super().clip(z[:4], theta), z[4]]
+
     def simulate(self, theta, Z, starts):
-        r = super().simulate(theta, Z, starts)
-        if theta[1] > self.reach:
-            r["ok"] = np.zeros_like(r["ok"])
-        return r
+        Z = np.atleast_2d(Z)
+        err = np.abs(Z[:, None, :4] + starts[None] - self.truth(theta)[:4]).max(-1)
+        ok = (err < 0.05) & (theta[1] <= self.reach)
+        return {"ok": ok, "cost": err, "sim_steps": err.size}
 
     def guess(self, theta):
-        return np.r_[self.truth(theta), theta[1] / 4.0]
+        return self.truth(theta)
 
     def gamma(self, z):
-        return float(z[-1])
+        return float(z[4])
 
-    def kept_stride_range(self, old_strides):
-        return self.kept
+    def kept_stride_ranges(self, old_strides):
+        return None if self.kept is None else list(self.kept)
 
 
 def test_a_walk_keeps_its_solved_samples_when_a_long_stride_base_is_added(tmp_path):
@@ -536,19 +554,25 @@ def test_a_walk_keeps_its_solved_samples_when_a_long_stride_base_is_added(tmp_pa
     assert {(0.0, 4.5), (2.0, 4.5)} <= {tuple(s.theta) for s in walk.solved}
     assert walk.totals()["core_seconds"] >= paid and walk.totals()["retired"] == len(failed)
     assert Walk.from_dict(walk.to_dict()).retired == walk.retired  # the checkpoint keeps them
-    # a base inside the walked γ range changes solved members: the walk starts afresh
+    # a base inside the walked γ range changes every member: all retired, walked afresh
     ck2 = tmp_path / "walk2.json"
     ck2.write_text(ck.read_text().replace('"long"', '"mid"'))
     cfg3 = dataclasses.replace(cfg, strides=("short", "long", "mid"))
-    again = continue_plane(_Strided(cfg3, reach=4.5, kept=None), "predictor-corrector", ck2)
-    assert not again.retired and again.samples[0].theta == [0.0, 3.8]
+    again = continue_plane(_Strided(cfg3, reach=4.5, kept=()), "predictor-corrector", ck2)
+    assert len(again.retired) == len(walk.samples) + len(walk.retired)
+    assert again.samples[0].theta == [0.0, 3.8] and not again.samples[0].optimized
+    # not comparable (an old base gone): no migration, a fresh walk
+    ck3 = tmp_path / "walk3.json"
+    ck3.write_text(ck.read_text())
+    fresh = continue_plane(_Strided(cfg3, reach=4.5, kept=None), "predictor-corrector", ck3)
+    assert not fresh.retired
 
 
-def test_kept_stride_range_is_the_old_bases_span_when_new_ones_lie_outside(tmp_path):
+def test_kept_stride_ranges_are_the_old_intervals_no_new_base_splits(tmp_path):
     from types import SimpleNamespace
 
     for name, edit in (("", ""), ("short", "{gamma: 0.67}"), ("long", "{gamma: 1.2}"),
-                       ("mid", "{gamma: 0.8}")):  # fmt: skip
+                       ("mid", "{gamma: 0.8}"), ("high", "{gamma: 1.1}")):  # fmt: skip
         f = tmp_path / name
         f.mkdir(exist_ok=True)
         edits = f"  - stride_scaled: {edit}\n" if edit else "  - symmetric_cycle: {}\n"
@@ -558,8 +582,10 @@ def test_kept_stride_range_is_the_old_bases_span_when_new_ones_lie_outside(tmp_p
     fam = lambda *s: SimpleNamespace(  # noqa: E731
         cfg=RunFamilyConfig(strides=s), gamma0=1.0, folder=tmp_path
     )
-    kept = RunFamily.kept_stride_range
-    assert kept(fam("short", "long"), ["short"]) == (0.67, 1.0)
-    assert kept(fam("short", "mid"), ["short"]) is None  # γ 0.8 lies inside [0.67, 1]
+    kept = RunFamily.kept_stride_ranges
+    assert kept(fam("short", "long"), ["short"]) == [(0.67, 1.0)]
+    assert kept(fam("short", "mid"), ["short"]) == []  # γ 0.8 splits [0.67, 1]
+    assert kept(fam("short", "long", "high"), ["short", "long"]) == [(0.67, 1.0)]
+    assert kept(fam("short", "long", "mid"), ["short", "long"]) == [(1.0, 1.2)]
     assert kept(fam("long"), ["short"]) is None  # an old base dropped
     assert kept(fam("short"), []) is None

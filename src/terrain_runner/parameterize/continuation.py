@@ -188,18 +188,18 @@ def load_walk(path: Path, meta: dict) -> Walk | None:
 
 
 def migrated_walk(path: Path, meta: dict, family, say=None) -> Walk | None:
-    """The checkpointed plane walk carried over a family change that keeps its solved
+    """The checkpointed plane walk carried over a family change that keeps some of its
     samples' members, else None (then the walk starts afresh).
 
     The one change handled: stride bases added to the run family
-    (``parameterize.strides``) outside the γ range the old bases span
-    (``family.kept_stride_range``). A member at a γ inside that range is interpolated
-    between the same two bases as before, so every solved sample holds as it did. A
-    failed sample whose point the family's prior now puts outside that range
-    (``family.guess``) is retired (:attr:`Walk.retired`), and its point is tried again;
-    its compute stays in the totals. Other failures stay failures.
+    (``parameterize.strides``). A member at a γ where the same two bases still lie
+    around it is the same member (``family.kept_stride_ranges``). A solved sample keeps
+    its place where its own γ lies in a kept interval, a failed one where the family's
+    prior at its point does (``family.guess``): the new bases do not reach it. Every
+    other sample is retired (:attr:`Walk.retired`), its point walked again, and its
+    compute stays in the totals.
     """
-    if not path.is_file() or not hasattr(family, "kept_stride_range"):
+    if not path.is_file() or not hasattr(family, "kept_stride_ranges"):
         return None
     d = json.loads(path.read_text())
     saved = dict(d.get("meta") or {})
@@ -209,23 +209,23 @@ def migrated_walk(path: Path, meta: dict, family, say=None) -> Walk | None:
     rest = {k: v for k, v in meta.items() if k != "config"}
     if saved != rest or old != new or old_strides == new_strides:
         return None
-    kept = family.kept_stride_range(old_strides)
+    kept = family.kept_stride_ranges(old_strides)
     if kept is None:
         return None
     walk = Walk.from_dict(d["walk"])
 
-    def reopened(s: Sample) -> bool:
-        g = family.gamma(family.guess(s.theta))
-        return not s.solved and not kept[0] - 1e-9 <= g <= kept[1] + 1e-9
+    def stays(s: Sample) -> bool:
+        g = family.gamma(np.asarray(s.z) if s.solved else family.guess(s.theta))
+        return any(lo - 1e-9 <= g <= hi + 1e-9 for lo, hi in kept)
 
-    out = [s for s in walk.samples if reopened(s)]
+    out = [s for s in walk.samples if not stays(s)]
     walk.retired += out
-    walk.samples = [s for s in walk.samples if not reopened(s)]
+    walk.samples = [s for s in walk.samples if stays(s)]
     if say:
+        span = ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in kept) or "none"
         say(
-            f"stride bases {old_strides} -> {new_strides}: members at γ in "
-            f"[{kept[0]:g}, {kept[1]:g}] unchanged; {len(out)} failed samples outside it "
-            f"retired, their points tried again"
+            f"stride bases {old_strides} -> {new_strides}: members unchanged at γ in {span}; "
+            f"{len(walk.samples)} samples kept, {len(out)} retired (their points walked again)"
         )
     return walk
 

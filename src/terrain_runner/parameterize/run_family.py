@@ -466,20 +466,24 @@ class RunFamily:
             )
         return out
 
-    def kept_stride_range(self, old_strides) -> tuple[float, float] | None:
-        """The γ range where a member of the family with stride bases ``old_strides``
-        (folders, as in the config) is the same in this one, or None if there is none.
+    def kept_stride_ranges(self, old_strides) -> list[tuple[float, float]] | None:
+        """The γ intervals where a member of the family with stride bases ``old_strides``
+        (folders, as in the config) is the same in this one; None if the two are not
+        comparable (an old base is gone, or the old family had no bases).
 
-        The old bases must all be here, and no new base's γ may lie inside the range the
-        old ones span: a γ there is interpolated between the same two bases as before
-        (:meth:`at_stride`; :func:`.continuation.migrated_walk`)."""
+        A member at γ is interpolated between the two bases around it (:meth:`at_stride`).
+        Between two neighbouring old bases with no new base inside, those two are still
+        the ones around it: that interval is kept (:func:`.continuation.migrated_walk`)."""
         old = set(old_strides)
         if not old or not old <= set(self.cfg.strides):
             return None
-        gs = [self.gamma0] + [recipe_gamma(self.folder / r) for r in old]
-        lo, hi = min(gs), max(gs)
+        g_old = sorted([self.gamma0] + [recipe_gamma(self.folder / r) for r in old])
         added = [recipe_gamma(self.folder / r) for r in set(self.cfg.strides) - old]
-        return (lo, hi) if all(g < lo or g > hi for g in added) else None
+        return [
+            (lo, hi)
+            for lo, hi in zip(g_old[:-1], g_old[1:], strict=True)
+            if not any(lo < g < hi for g in added)
+        ]
 
     def _speed(self, ref: FeedbackReference) -> float:
         _, q, _ = split_state(self.model, ref.states[[0, -1]])
