@@ -45,7 +45,8 @@ feedback:
   foresight: {samples: 8, sigma: 0.1, lookahead: 3, seed: 0}
 # Parameterization (terrain-runner parameterize run): the family over turning
 # ϕ per step × speed v (§4.1) on the 0.5 m/s × 2° lattice of the box
-# [−6°, 6°] × [2, 5] m/s; z = (a_r, a_l, α, β), 20 numbers as in the paper.
+# [−6°, 6°] × [2, 5] m/s; z = (a_r, a_l, γ, α, β): the paper's 20 numbers and the
+# stride scale γ (α stays 1 with stride bases).
 # A CMA candidate is scored by Eq. 8 on 4 fresh noisy starts over 3 cycles
 # under the run's foresight; a sample is confirmed on 12 fresh starts over 6 cycles.
 parameterize:
@@ -58,5 +59,6 @@ parameterize:
   check_every: 5
   # the step rate follows f* (Eq. 8): speed comes from the stride as much as the cadence
   weights: {frequency: 10.0}
-  # z's stride scale γ: the run tracked again at 0.67 of its stride (2.7 m/s), with its own law
-  strides: [strides/short]
+  # z's stride scale γ: the run tracked again at 0.67, 1.1 and 1.2 times its stride
+  # (references at 2.71, 3.93 and 4.49 m/s), each with its own symmetric law
+  strides: [strides/short, strides/long1.1, strides/long]

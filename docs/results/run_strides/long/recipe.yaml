@@ -5,13 +5,17 @@
 # CoM drops 4 cm in one frame at touch-down, then rises: no simulated body can
 # follow that), start it in mid-flight (frame 8, where the velocity is well
 # defined) and track three cycles.
+# A stride base of the run family (skills/run, parameterize.strides): the stride
+# scaled by 1.2 at the same cadence, the root lowered where the legs cannot reach
+# the scaled feet, and each flight made ballistic again.
 skill: run
 clip: deepmimic/humanoid3d_run.txt
 edits:
   - symmetric_cycle: {}
   - smooth_lateral_com: {}
   - smooth_vertical_com: {harmonics: 4}
-  - stride_scaled: {gamma: 1.2}
+  - stride_scaled: {gamma: 1.2, lower_root: true}
+  - ballistic_flight: {}
   - shift_phase: {frames: 8}
   - looped: {cycles: 3}
 course: flat
