@@ -72,8 +72,8 @@ class Walk:
     samples: list[Sample] = field(default_factory=list)
     finished_dirs: list[int] = field(default_factory=list)  # +1 / -1 once stopped
     steps: dict[str, float] = field(default_factory=dict)  # current step per direction
-    #: failed samples of the family before a change that may solve them (a new stride
-    #: base, :func:`migrated_walk`): no longer walked from or around, still paid for
+    #: samples whose member a family change altered (a new stride base,
+    #: :func:`migrated_walk`): no longer walked from or around, still paid for
     retired: list[Sample] = field(default_factory=list)
 
     @property
