@@ -41,9 +41,13 @@ for name, fs in runs:
     t0 = time.process_time()
     st, m = fam.run(theta, z, starts, CYCLES, foresight=fs)
     ok = m["survived"]
+    moved = (
+        f"speed {np.mean(m['speed'][ok]):.2f} m/s, turn {np.mean(m['turn'][ok]):.2f}°/step"
+        if ok.any()
+        else "none stayed up"
+    )
     print(
         f"θ = ({phi:g}°, {v:g} m/s), foresight {name}: {ok.mean():.0%} of {len(ok)} up "
-        f"{CYCLES} cycles; speed {np.nanmean(m['speed'][ok]):.2f} m/s, turn "
-        f"{np.nanmean(m['turn'][ok]):.2f}°/step; {time.process_time() - t0:.0f} core-s",
+        f"{CYCLES} cycles; {moved}; {time.process_time() - t0:.0f} core-s",
         flush=True,
     )
