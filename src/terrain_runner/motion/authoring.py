@@ -125,10 +125,10 @@ def stride_scaled(
         out[t] = ik.solve(
             q[t], target[t], wxyz, pos_cost, ori_cost, posture_q=q[t], posture_cost=1e-2
         )
-        z = min(out[t, 2], q[t, 2])  # a lowered root, never a raised one
-        out[t, :7] = q[t, :7]  # the root's pose is the scaled clip's
+        z = out[t, 2]
+        out[t, :7] = q[t, :7]  # the root's pose is the scaled clip's ...
         if lower_root:
-            out[t, 2] = z
+            out[t, 2] = min(z, q[t, 2])  # ... but lowered where the IK lowered it
     got = forward_kinematics(out, fps=clip.fps).sites(_STRIDE_SITES)
     miss = float(np.linalg.norm(got[:, 1:] - target[:, 1:], axis=-1).max())
     drop = float((q[:, 2] - out[:, 2]).max())
