@@ -37,3 +37,11 @@ def run_grid_point(folder: str, theta: list, trials: int, cycles: int, seed: int
 
     family = load_skill(folder).family(nthread=worker_threads())
     return run_evaluate.run_grid_point(family, folder, theta, trials, cycles, seed)
+
+
+def member_law_centre(folder: str, theta: list, z: list, cfg: dict) -> dict:
+    """DAgger around one run-family centre (:func:`terrain_runner.parameterize.member_law.learn_centre`)."""
+    from terrain_runner.parameterize.member_law import MemberLawConfig, learn_centre
+
+    family = load_skill(folder).family(nthread=worker_threads())
+    return learn_centre(family, theta, z, MemberLawConfig.from_dict(cfg))

@@ -291,12 +291,19 @@ class RunFamily:
     """The run controller, varied over (ϕ, v) (see the module docstring)."""
 
     def __init__(
-        self, folder: Path, cfg: RunFamilyConfig, *, nthread: int | None = None, scene=None
-    ):
+        self, folder: Path, cfg: RunFamilyConfig, *, nthread: int | None = None, scene=None,
+        member_laws=None,
+    ):  # fmt: skip
         """``scene``: an ``MjModel`` to run on instead of the skill's own course (a course
-        the runner crosses, :mod:`terrain_runner.compose`); the same character."""
+        the runner crosses, :mod:`terrain_runner.compose`); the same character.
+        ``member_laws``: the recipe's :class:`~terrain_runner.parameterize.member_law.
+        MemberLawConfig` (``parameterize.member_laws``), or None."""
         self.folder = Path(folder)
         self.cfg = cfg
+        self.member_law_cfg = member_laws
+        #: the corrections of :mod:`~terrain_runner.parameterize.member_law`, read on first use
+        self._member_laws: object = None
+        self._member_laws_read = False
         skill, _track, model, ref, setup = load_setup(self.folder)
         if scene is not None:
             model = scene
@@ -528,8 +535,14 @@ class RunFamily:
             self._members[key] = Member(loop, r, law)
         return self._members[key]
 
-    def controller(self, theta, z: np.ndarray, foresight: ForesightConfig | None = None):
-        """The :class:`ForesightController` of z at θ = (ϕ°, v): its loop turns at ϕ per step."""
+    def controller(
+        self, theta, z: np.ndarray, foresight: ForesightConfig | None = None, *, correct=True
+    ):
+        """The :class:`ForesightController` of z at θ = (ϕ°, v): its loop turns at ϕ per step.
+
+        Its law is the member's stride-base law with z's a_r, a_l added to â and, where the
+        folder has them and ``correct``, the member laws' ΔM(θ), Δâ(θ)
+        (:mod:`~terrain_runner.parameterize.member_law`)."""
         z = self.clip(z, theta)
         mem = self.member(z[-2], self.frames(z[-1]), self.gamma(z))
         loop = mem.loop
@@ -539,7 +552,34 @@ class RunFamily:
         a[mem.ref.stance == 0] += z[: self.m]
         a[mem.ref.stance == 1] += z[self.m : 2 * self.m]
         policy = dataclasses.replace(mem.policy, a_hat=a)
+        laws = self.member_laws if correct else None
+        if laws is not None:
+            from terrain_runner.parameterize.member_law import corrected
+
+            policy = corrected(policy, *laws.at(theta))
         return ForesightController(loop, policy, foresight or self.foresight)
+
+    @property
+    def member_laws(self):
+        """The folder's member laws (``member_laws.npz``), or None without them; raises
+        :class:`InputError` when they were learned on another family."""
+        if not self._member_laws_read:
+            from terrain_runner.parameterize.member_law import MEMBER_LAWS_FILE, MemberLaws
+            from terrain_runner.parameterize.run_train import FAMILY_FILE
+
+            path, fam = self.folder / MEMBER_LAWS_FILE, self.folder / FAMILY_FILE
+            if path.is_file() and fam.is_file():
+                laws = MemberLaws.load(path)
+                with np.load(fam, allow_pickle=False) as f:
+                    thetas, Z = np.array(f["theta"]), np.array(f["z"])
+                laws.check(path, thetas, Z, self.K, self.policy.M[0].shape)
+                self._member_laws = laws
+            self._member_laws_read = True
+        return self._member_laws
+
+    @member_laws.setter
+    def member_laws(self, laws) -> None:
+        self._member_laws, self._member_laws_read = laws, True
 
     def start_states(self, z: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """The base run's noisy starts moved onto z's scaled reference (its α, β start)."""

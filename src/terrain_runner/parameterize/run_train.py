@@ -36,6 +36,9 @@ def run_plane(args, folder: Path, family) -> int:
         prepare_checkpoint,
     )
 
+    if getattr(args, "member_laws", False):
+        return learn_laws(args, folder, family)
+    family.member_laws = None  # the walk searches z around the stride bases' own laws
     axis = getattr(args, "axis", None)
     ckpt = prepare_checkpoint(
         checkpoint_path(folder, args.method, axis), fresh=args.fresh, quiet=args.quiet
@@ -111,6 +114,35 @@ def run_plane(args, folder: Path, family) -> int:
         f"{totals['core_seconds']:.0f} core-s"
     )
     return 0 if solved else 1
+
+
+def learn_laws(args, folder: Path, family) -> int:
+    """``--member-laws``: a correction of the law at every centre of the walked family."""
+    from terrain_runner.errors import InputError
+    from terrain_runner.parallel import Engine
+    from terrain_runner.parameterize.member_law import (
+        MEMBER_LAWS_FILE,
+        MemberLawConfig,
+        learn_member_laws,
+    )
+
+    if not (folder / FAMILY_FILE).is_file():
+        raise InputError(folder / FAMILY_FILE, "no family yet: walk it first (`terrain-runner parameterize SKILL`)")
+    cfg = family.member_law_cfg or MemberLawConfig()
+    rec = learn_member_laws(folder, family, cfg, engine=Engine.from_args(args), quiet=args.quiet)
+    doc = artifact.read_skill_json(folder)
+    entry = dict(doc["stages"].get("parameterize") or {})
+    entry["member_laws"] = {**rec, "file": MEMBER_LAWS_FILE, "mujoco": mujoco.__version__}
+    compute = dict(entry.get("compute") or {})
+    compute["member_laws_core_seconds"] = rec["core_seconds"]
+    entry["compute"] = compute
+    artifact.write_stage(folder, "parameterize", entry)
+    print(
+        f"run: member laws at {len(rec['centres'])} centres ({cfg.rounds} rounds of "
+        f"{cfg.starts} starts × {cfg.fragments} fragments, teacher {cfg.samples} samples at "
+        f"σ {cfg.sigma}), {rec['core_seconds']:.0f} core-s; wrote {folder / MEMBER_LAWS_FILE}"
+    )
+    return 0
 
 
 def step_length_model(family, solved) -> dict:

@@ -70,8 +70,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run: walk only the speed axis at ϕ = 0 (for the predictor-corrector against naive "
         "comparison; records its cost, writes no family)",
     )
+    p.add_argument(
+        "--member-laws",
+        action="store_true",
+        help="run: re-learn the law around each centre of the walked family, labelled by a "
+        "strong foresight (the recipe's parameterize.member_laws); writes member_laws.npz",
+    )
     p.add_argument("--threads", type=int, default=None, help="simulation threads (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    from terrain_runner.parallel import add_arguments as add_parallel
+
+    add_parallel(p)
 
 
 def load_family(folder: Path, *, nthread: int | None = None, scene=None):
@@ -85,13 +94,17 @@ def load_family(folder: Path, *, nthread: int | None = None, scene=None):
     recipe_path = folder / "recipe.yaml"
     recipe = load_recipe(recipe_path)
     if is_cyclic(recipe.skill):
+        from terrain_runner.parameterize.member_law import MemberLawConfig
         from terrain_runner.parameterize.run_family import RunFamily, RunFamilyConfig
 
+        d = dict(recipe.parameterize or {})
+        laws = d.pop("member_laws", None)
         try:
-            cfg = RunFamilyConfig.from_dict(recipe.parameterize)
+            cfg = RunFamilyConfig.from_dict(d)
+            law_cfg = None if laws is None else MemberLawConfig.from_dict(laws)
         except (TypeError, ValueError) as e:
             raise InputError(recipe_path, f"parameterize: {e}") from None
-        return RunFamily(folder, cfg, nthread=nthread, scene=scene)
+        return RunFamily(folder, cfg, nthread=nthread, scene=scene, member_laws=law_cfg)
     try:
         cfg = FamilyConfig.for_skill(recipe.skill, recipe.parameterize)
     except (TypeError, ValueError) as e:
