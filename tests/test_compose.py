@@ -82,6 +82,8 @@ def test_report_is_strict_json_with_the_promised_keys(tmp_path):
         "success",
         "planned_takeoff_distance",
         "actual_takeoff_speed",
+        "handover_in_sigma",
+        "handover_out_sigma",
     } <= set(ob)
     assert ob["actual_takeoff_distance"] is None  # NaN is not JSON
     assert (ob["skill"], ob["height"], ob["success"]) == ("jump", 0.5, False)
@@ -163,6 +165,12 @@ def test_runner_meets_the_first_obstacle_on_its_first_stance_and_reports_it():
     assert first.planned_takeoff_distance == pytest.approx(u_h)
     assert first.planned_takeoff_speed == pytest.approx(v_h)
     assert math.isfinite(first.actual_takeoff_distance)
+    # the gap at each seam, in σ of the law that takes over: the run hands the jump a
+    # state well outside the clear's own noisy starts (about 2 σ)
+    assert 2.0 < first.handover_in_sigma < 50.0
+    out = [s for s in rep.steps if s["phase"] == "transOut"]
+    assert out, "the jump on the default course is cleared and handed back"
+    assert first.handover_out_sigma == pytest.approx(out[0]["deviation"], abs=1e-3)
     clear = [s for s in rep.steps if s["phase"] == "clear"]
     assert clear and clear[0]["stance"] == sk.stance0
     # the approach replanned every step, and the transIn step came right before the jump

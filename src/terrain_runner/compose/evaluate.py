@@ -32,6 +32,12 @@ START_RANGE = (30.0, 100.0)
 CLEARING_SKILLS = ("jump", "vault", "drop-roll")
 
 
+def _median(xs) -> float | None:
+    """The median of the values that are not None; None where there are none."""
+    v = [float(x) for x in xs if x is not None]
+    return float(np.median(v)) if v else None
+
+
 def start_distances(step: float, lo: float = START_RANGE[0], hi: float = START_RANGE[1]):
     """d = lo, lo + step, ... up to hi (inclusive within round-off)."""
     if not step > 0:
@@ -56,6 +62,8 @@ def robustness_start(skill: str, height: float, d: float, skills_dir: str, threa
         "actual_takeoff_distance": o["actual_takeoff_distance"],
         "planned_takeoff_speed": o["planned_takeoff_speed"],
         "actual_takeoff_speed": o["actual_takeoff_speed"],
+        "handover_in_sigma": o["handover_in_sigma"],
+        "handover_out_sigma": o["handover_out_sigma"],
         "realtime_factor": rep.realtime_factor,
         "fall": rep.to_dict()["fall"],
     }  # fmt: skip
@@ -96,6 +104,9 @@ def robustness(
         "success_rate": float(np.mean(ok)),
         "paper_success_rate": {"jump": 0.87, "vault": 0.90, "drop-roll": 0.83}[skill],
         "failures": dict(Counter(r["reason"] for r in rows if not r["success"])),
+        # the gap at each seam (σ), median over the starts that reached it
+        "handover_in_sigma": _median(r["handover_in_sigma"] for r in rows),
+        "handover_out_sigma": _median(r["handover_out_sigma"] for r in rows),
         "median_realtime_factor": float(np.median([r["realtime_factor"] for r in rows])),
         "core_seconds": time.process_time() - c0
         + (res.core_seconds if res.engine["engine"] != "in-process" else 0.0),

@@ -46,6 +46,12 @@ class ObstacleReport:
         maneuver the character is past the obstacle, upright on its far ground.
       task_check: the skill's task criteria (``ClearingTask``), each True or False.
       reason: why not, when it failed.
+      handover_in_sigma: the run's sensed deviation from the clearing reference's
+        start where the clear takes over: the norm of the clearing law's scaled δs
+        (σ, :func:`~terrain_runner.feedback.distill.deviations`) at its fragment 0.
+        The clearing skill's own noisy starts lie about 2 σ out.
+      handover_out_sigma: the clear's end state's deviation from the run reference
+        at the fragment where the run takes over (the best match; σ of the run's law).
     """
 
     index: int
@@ -61,6 +67,8 @@ class ObstacleReport:
     success: bool = False
     reason: str | None = "not reached"
     task_check: dict = field(default_factory=dict)
+    handover_in_sigma: float | None = None
+    handover_out_sigma: float | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -434,6 +434,9 @@ class CourseRunner:
                 if ctl is None:
                     ctl, _ = sk.family.controller(ob.height, z, sk.foresight)
                 ctl.loop.level = self.clear_level(nxt)
+                pending.handover_in_sigma = float(
+                    np.linalg.norm(deviations(ctl.loop, state[None], 0))
+                )
                 st = ctl.run(state[None], ctl.loop.ref.K, record_steps=True)
                 n, fell = record(st, f"clear {ob.skill}")
                 # the skill's own task check, on this obstacle and its ground
@@ -456,6 +459,8 @@ class CourseRunner:
                     np.concatenate([deviations(loop, state[None], k) for k in range(K)]), axis=1
                 )
                 k = int(np.argmin(d))
+                if pending is not None:
+                    pending.handover_out_sigma = float(d[k])
                 g = g + ((k - g) % K)  # the global fragment at that run phase
                 n_frag = half - (k % half) + half  # to the next step boundary, and a step
                 v_out, dz = min(max(v_meas, self.speed_bounds[0]), self.speed_bounds[1]), None
