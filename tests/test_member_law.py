@@ -98,7 +98,8 @@ def test_a_learned_correction_reaches_every_member_the_family_builds(tmp_path, c
     here), records its compute, and the family's controllers carry it from then on; a
     family walked again refuses the stale file."""
     from terrain_runner.cli import main
-    from terrain_runner.parameterize.train import family_model, load_family
+    from terrain_runner.parameterize.model import family_model
+    from terrain_runner.parameterize.train import load_family
     from terrain_runner.tracking import artifact
 
     folder = tmp_path / "run"

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from conftest import REPO
 
-from terrain_runner.parameterize.continuation import continue_family, rbf_model
+from terrain_runner.parameterize.continuation import continue_family
 from terrain_runner.parameterize.family import FamilyConfig, HeightFamily, time_scaled
+from terrain_runner.parameterize.model import rbf_model
 
 JUMP = REPO / "skills" / "jump"
 

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from conftest import REPO
 
-from terrain_runner.parameterize.continuation import continue_plane, mirrored_centres, plane_rbf
+from terrain_runner.parameterize.continuation import continue_plane, mirrored_centres
+from terrain_runner.parameterize.model import plane_rbf
 from terrain_runner.parameterize.run_family import (
     RunFamily,
     RunFamilyConfig,

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from terrain_runner.parameterize.continuation import plane_rbf
-from terrain_runner.parameterize.train import family_model, load_family
+from terrain_runner.parameterize.model import family_model, plane_rbf
+from terrain_runner.parameterize.train import load_family
 
 run = load_family(Path("skills/run"), nthread=1)
 th, Z, _ = family_model(Path("skills/run"), run.dim)

@@ -19,8 +19,8 @@ import numpy as np
 
 from terrain_runner.feedback.clearing import ClearingTask
 from terrain_runner.feedback.distill import deviations
-from terrain_runner.parameterize.continuation import plane_rbf, rbf_model
-from terrain_runner.parameterize.train import family_model, load_family
+from terrain_runner.parameterize.model import family_model, plane_rbf, rbf_model
+from terrain_runner.parameterize.train import load_family
 from terrain_runner.sim.simulation import split_state
 from terrain_runner.world.build import compile_scene
 from terrain_runner.world.course import single_obstacle_course

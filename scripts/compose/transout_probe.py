@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from terrain_runner.feedback.distill import deviations
-from terrain_runner.parameterize.continuation import plane_rbf, rbf_model
-from terrain_runner.parameterize.train import family_model, load_family
+from terrain_runner.parameterize.model import family_model, plane_rbf, rbf_model
+from terrain_runner.parameterize.train import load_family
 
 skill = sys.argv[1]
 n = int(sys.argv[2]) if len(sys.argv) > 2 else 8

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from terrain_runner.parameterize.continuation import plane_rbf
-from terrain_runner.parameterize.train import family_model, load_family
+from terrain_runner.parameterize.model import family_model, plane_rbf
+from terrain_runner.parameterize.train import load_family
 
 RUN = Path(__file__).resolve().parents[2] / "skills" / "run"
 

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from terrain_runner.parameterize.continuation import plane_rbf
+from terrain_runner.parameterize.model import family_model, plane_rbf
 from terrain_runner.parameterize.run_evaluate import CYCLES
-from terrain_runner.parameterize.train import family_model, load_family
+from terrain_runner.parameterize.train import load_family
 
 folder, phi, v = Path(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
 configs = [tuple(a.split(",")) for a in sys.argv[4:]] or [("32", "0.2", "3")]

@@ -22,15 +22,15 @@ from pathlib import Path
 import numpy as np
 
 from terrain_runner.feedback.foresight import ForesightController
-from terrain_runner.parameterize.continuation import plane_rbf
 from terrain_runner.parameterize.member_law import (
     MemberLawConfig,
     corrected,
     fit_correction,
     teacher_round,
 )
+from terrain_runner.parameterize.model import family_model, plane_rbf
 from terrain_runner.parameterize.run_evaluate import CYCLES
-from terrain_runner.parameterize.train import family_model, load_family
+from terrain_runner.parameterize.train import load_family
 
 folder, phi, v = Path(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
 rounds = int(sys.argv[4]) if len(sys.argv) > 4 else 4

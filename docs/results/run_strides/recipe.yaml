@@ -62,3 +62,7 @@ parameterize:
   # z's stride scale γ: the run tracked again at 0.67, 1.1 and 1.2 times its stride
   # (references at 2.71, 3.93 and 4.49 m/s), each with its own symmetric law
   strides: [strides/short, strides/long1.1, strides/long]
+  # the run law re-learned around each centre (terrain-runner parameterize run
+  # --member-laws): 2 DAgger rounds on 24 starts each, labelled by a 32-sample σ 0.2
+  # foresight looking 3 fragments ahead, ridge-fitted as a correction of the law
+  member_laws: {rounds: 2, starts: 24, fragments: 40, samples: 32, sigma: 0.2, lookahead: 3}

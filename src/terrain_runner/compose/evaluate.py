@@ -318,6 +318,14 @@ def run_compose(args: argparse.Namespace) -> int:
         f"failures {out['failures']}",
         file=sys.stderr,
     )
+    hi, ho = out["handover_in_sigma"], out["handover_out_sigma"]
+    print(
+        "  the gap at the seams (median σ): run → clear "
+        + ("not reached" if hi is None else f"{hi:.1f}")
+        + ", clear → run "
+        + ("not reached" if ho is None else f"{ho:.1f}"),
+        file=sys.stderr,
+    )
     _write(args, out)
     return 0
 

@@ -132,15 +132,20 @@ class ClearingSkill:
 
     def __init__(self, folder: Path, scene, nthread: int = 1):
         from terrain_runner.loader import load_skill
-        from terrain_runner.parameterize.continuation import rbf_model
-        from terrain_runner.parameterize.train import family_model
+        from terrain_runner.parameterize.model import FAMILY_FILE, family_model, rbf_model
 
         sk = load_skill(folder)
         self.family = fam = sk.family(nthread=nthread, scene=scene)
-        t, Z, _ = family_model(folder, fam.dim)
+        #: whether the skill has a family (``terrain-runner parameterize``); without one
+        #: it is its own controller (the family's zero z) and clears only its clip's height
+        self.parameterized = (Path(folder) / FAMILY_FILE).is_file()
+        if self.parameterized:
+            t, Z, _ = family_model(folder, fam.dim)
+        else:
+            t, Z = np.array([fam.h0]), fam.zero()[None]
         self._model = rbf_model(t, Z, fam.cfg.step)
         #: the heights its family holds (:meth:`read_held`)
-        self.held = self.read_held(folder)
+        self.held = self.read_held(folder) if self.parameterized else (fam.h0, fam.h0)
         self.foresight = fam.setup.foresight_config()
         self.stance0 = int(fam.ref.stance[0])
         #: the learned transIn and transOut (``terrain-runner compose``), or None
@@ -190,8 +195,7 @@ class CourseRunner:
 
     def __init__(self, course: Course, cfg: RunnerConfig | None = None):
         from terrain_runner.loader import load_skill
-        from terrain_runner.parameterize.continuation import plane_rbf
-        from terrain_runner.parameterize.train import family_model
+        from terrain_runner.parameterize.model import family_model, plane_rbf
         from terrain_runner.plan.speed import StepLengthModel
         from terrain_runner.world.build import compile_scene, scene_obstacle_geoms
 

@@ -45,8 +45,8 @@ class _RunSteps:
 
     def _load_run(self, skills_dir: Path, scene) -> None:
         from terrain_runner.compose.runner import run_speed_bounds
-        from terrain_runner.parameterize.continuation import plane_rbf
-        from terrain_runner.parameterize.train import family_model, load_family
+        from terrain_runner.parameterize.model import family_model, plane_rbf
+        from terrain_runner.parameterize.train import load_family
 
         self.run = run = load_family(skills_dir / "run", nthread=1, scene=scene)
         th, Z, val = family_model(skills_dir / "run", run.dim)

@@ -37,7 +37,8 @@ from pathlib import Path
 
 import cma
 import numpy as np
-from scipy.interpolate import RBFInterpolator
+
+from terrain_runner.parameterize.model import plane_rbf, rbf_model
 
 METHODS = ("predictor-corrector", "naive")
 #: Times the step may be halved in a row after failures before a direction ends.
@@ -113,16 +114,6 @@ class Walk:
         if self.retired:
             out["retired"] = len(self.retired)
         return out
-
-
-def rbf_model(thetas: np.ndarray, Z: np.ndarray, scale: float):
-    """The Eq. 7 interpolant of the solved z over θ/scale (constant for one sample)."""
-    thetas = np.asarray(thetas, float).reshape(-1, 1) / scale
-    Z = np.asarray(Z, float)
-    if len(thetas) == 1:
-        return lambda t: np.repeat(Z[:1], len(np.atleast_1d(t)), 0)
-    f = RBFInterpolator(thetas, Z, kernel="linear", degree=1)
-    return lambda t: f(np.atleast_1d(np.asarray(t, float)).reshape(-1, 1) / scale)
 
 
 def _walk_config(cfg) -> dict:
@@ -456,27 +447,6 @@ def refine_family(family, checkpoint: Path, *, target: float = 0.95, progress=No
 
 
 # ---- two dimensions: the run over (ϕ, v) (§4.1.2) ------------------------------
-
-
-def plane_rbf(thetas: np.ndarray, Z: np.ndarray, scale) -> callable:
-    """Eq. 7 over θ = (ϕ, v) scaled by ``scale`` (one lattice step is one unit on each axis).
-
-    Constant for one sample, and one-dimensional while every sample lies on
-    one line of constant ϕ or v (a degree-1 polynomial in two dimensions needs
-    three samples off a line).
-    """
-    X = np.asarray(thetas, float).reshape(-1, 2) / np.asarray(scale, float)
-    Z = np.asarray(Z, float)
-    if len(X) == 1:
-        return lambda t: np.repeat(Z[:1], len(np.atleast_2d(t)), 0)
-    for axis in (0, 1):
-        if np.ptp(X[:, axis]) < 1e-9:  # on one line: fit along the other axis
-            other = 1 - axis
-            f = RBFInterpolator(X[:, other : other + 1], Z, kernel="linear", degree=1)
-            sc = np.asarray(scale, float)[other]
-            return lambda t, f=f, o=other, sc=sc: f(np.atleast_2d(t)[:, o : o + 1] / sc)
-    f = RBFInterpolator(X, Z, kernel="linear", degree=1)
-    return lambda t: f(np.atleast_2d(np.asarray(t, float)) / np.asarray(scale, float))
 
 
 def mirrored_centres(family, samples) -> tuple[np.ndarray, np.ndarray]:

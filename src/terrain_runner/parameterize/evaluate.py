@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from terrain_runner.errors import InputError
-from terrain_runner.parameterize.continuation import rbf_model
+from terrain_runner.parameterize.model import rbf_model
 from terrain_runner.tracking import artifact
 from terrain_runner.tracking.evaluate import _write_json
 
@@ -46,7 +46,7 @@ def height_point(family, folder: str, h: float, trials: int, seed: int) -> dict:
     (Eq. 7) from ``trials`` noisy starts of ``seed``, under the recipe's foresight and by
     the law alone. A task of :func:`parameterize_metrics` runs it on a worker
     (:func:`terrain_runner.workers.height_point`)."""
-    from terrain_runner.parameterize.train import family_model
+    from terrain_runner.parameterize.model import family_model
 
     thetas, Z, _ = family_model(Path(folder), family.dim)
     predict = rbf_model(thetas, Z, family.cfg.step)
@@ -78,7 +78,8 @@ def parameterize_metrics(
     many as there are workers, and stop at the first that fails: the same points for
     every engine."""
     from terrain_runner.parallel import SERIAL, map_tasks
-    from terrain_runner.parameterize.train import family_model, load_family
+    from terrain_runner.parameterize.model import family_model
+    from terrain_runner.parameterize.train import load_family
 
     engine = engine or SERIAL
     folder = Path(folder).resolve()

@@ -257,7 +257,7 @@ class MemberLaws:
     def at(self, theta) -> tuple[np.ndarray, np.ndarray]:
         """ΔM and Δâ at θ: Eq. 7 over the mirrored centres."""
         if self._predict is None:
-            from terrain_runner.parameterize.continuation import plane_rbf
+            from terrain_runner.parameterize.model import plane_rbf
 
             th, dM, da = self.mirrored()
             flat = np.hstack([dM.reshape(len(th), -1), da.reshape(len(th), -1)])
@@ -313,7 +313,7 @@ def learn_member_laws(folder: Path, family, cfg: MemberLawConfig, *, engine=None
     :data:`MEMBER_LAWS_FILE`. Each centre is a task (:mod:`terrain_runner.parallel`);
     finished centres are checkpointed and a rerun with the same settings skips them."""
     from terrain_runner.parallel import SERIAL, map_tasks
-    from terrain_runner.parameterize.train import family_model
+    from terrain_runner.parameterize.model import family_model
 
     folder = Path(folder).resolve()
     thetas, Z, _ = family_model(folder, family.dim)

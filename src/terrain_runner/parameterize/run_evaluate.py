@@ -32,8 +32,7 @@ def run_grid_point(family, folder: str, theta: list, trials: int, cycles: int, s
     foresight and by the law alone. A task of :func:`run_grid_metrics` runs it on a
     worker (:func:`terrain_runner.workers.run_grid_point`)."""
     from terrain_runner.feedback.foresight import ForesightConfig
-    from terrain_runner.parameterize.continuation import plane_rbf
-    from terrain_runner.parameterize.train import family_model
+    from terrain_runner.parameterize.model import family_model, plane_rbf
 
     cfg = family.cfg
     thetas, Z, _ = family_model(Path(folder), family.dim)
@@ -74,7 +73,8 @@ def run_grid_metrics(
     """The run family on its (ϕ, v) lattice; each point a task on ``engine``
     (:mod:`terrain_runner.parallel`)."""
     from terrain_runner.parallel import SERIAL, map_tasks
-    from terrain_runner.parameterize.train import family_model, load_family
+    from terrain_runner.parameterize.model import family_model
+    from terrain_runner.parameterize.train import load_family
 
     engine = engine or SERIAL
     folder = Path(folder).resolve()

@@ -565,7 +565,7 @@ class RunFamily:
         :class:`InputError` when they were learned on another family."""
         if not self._member_laws_read:
             from terrain_runner.parameterize.member_law import MEMBER_LAWS_FILE, MemberLaws
-            from terrain_runner.parameterize.run_train import FAMILY_FILE
+            from terrain_runner.parameterize.model import FAMILY_FILE
 
             path, fam = self.folder / MEMBER_LAWS_FILE, self.folder / FAMILY_FILE
             if path.is_file() and fam.is_file():

@@ -22,9 +22,9 @@ import mujoco
 import numpy as np
 
 from terrain_runner import __version__
+from terrain_runner.parameterize.model import FAMILY_FILE
 from terrain_runner.tracking import artifact
 
-FAMILY_FILE = "family.npz"
 COVERAGE_PLOT = "coverage.png"
 
 
@@ -127,7 +127,10 @@ def learn_laws(args, folder: Path, family) -> int:
     )
 
     if not (folder / FAMILY_FILE).is_file():
-        raise InputError(folder / FAMILY_FILE, "no family yet: walk it first (`terrain-runner parameterize SKILL`)")
+        raise InputError(
+            folder / FAMILY_FILE,
+            "no family yet: walk it first (`terrain-runner parameterize SKILL`)",
+        )
     cfg = family.member_law_cfg or MemberLawConfig()
     rec = learn_member_laws(folder, family, cfg, engine=Engine.from_args(args), quiet=args.quiet)
     doc = artifact.read_skill_json(folder)

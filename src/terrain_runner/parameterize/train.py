@@ -34,9 +34,9 @@ import numpy as np
 from terrain_runner import __version__
 from terrain_runner.errors import InputError
 from terrain_runner.parameterize.continuation import checkpoint_path
+from terrain_runner.parameterize.model import FAMILY_FILE
 from terrain_runner.tracking import artifact
 
-FAMILY_FILE = "family.npz"
 PARAMS_PLOT = "family_params.png"
 
 
@@ -110,22 +110,6 @@ def load_family(folder: Path, *, nthread: int | None = None, scene=None):
     except (TypeError, ValueError) as e:
         raise InputError(recipe_path, f"parameterize: {e}") from None
     return HeightFamily(folder, cfg, nthread=nthread, scene=scene)
-
-
-def family_model(folder: Path, dim: int | None = None):
-    """``(thetas, Z, validation)`` of the stored family's centres (z of size ``dim``)."""
-    path = folder / FAMILY_FILE
-    if not path.is_file():
-        raise InputError(path, "no family: run `terrain-runner parameterize SKILL` first")
-    with np.load(path, allow_pickle=False) as z:
-        out = np.array(z["theta"]), np.array(z["z"]), np.array(z["validation"])
-    if dim is not None and out[1].shape[1] != dim:
-        raise InputError(
-            path,
-            f"its controllers have {out[1].shape[1]} numbers, the recipe's parameterize "
-            f"settings give {dim}: rerun `terrain-runner parameterize SKILL`",
-        )
-    return out
 
 
 def run(args: argparse.Namespace) -> int:

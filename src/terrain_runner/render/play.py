@@ -480,8 +480,8 @@ def run_feedback(args: argparse.Namespace) -> int:
 
 def run_family(args: argparse.Namespace) -> int:
     """A clearing skill's family member at ``--obstacle-height`` (closed) beside its base controller."""
-    from terrain_runner.parameterize.continuation import rbf_model
-    from terrain_runner.parameterize.train import family_model, load_family
+    from terrain_runner.parameterize.model import family_model, rbf_model
+    from terrain_runner.parameterize.train import load_family
 
     folder = Path(args.clip)
     h = float(args.obstacle_height)
@@ -551,8 +551,8 @@ def run_family(args: argparse.Namespace) -> int:
 
 def run_speed_turn(args: argparse.Namespace) -> int:
     """The run family's controller at ``--speed`` and ``--turn`` (§4.1), under its foresight."""
-    from terrain_runner.parameterize.continuation import plane_rbf
-    from terrain_runner.parameterize.train import family_model, load_family
+    from terrain_runner.parameterize.model import family_model, plane_rbf
+    from terrain_runner.parameterize.train import load_family
 
     folder = Path(args.clip)
     family = load_family(folder, nthread=1)

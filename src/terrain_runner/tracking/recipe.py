@@ -77,6 +77,9 @@ class Recipe:
     feedback: dict = field(default_factory=dict)
     parameterize: dict = field(default_factory=dict)
     compose: dict = field(default_factory=dict)
+    #: where the reference starts: None, the clip's first frame; else the run's state
+    #: at the switch (:class:`~terrain_runner.compose.handover.HandoverStart`)
+    start: dict | None = None
     path: str = ""
 
     def samcon_config(self, **overrides) -> SamconConfig:
@@ -93,6 +96,7 @@ class Recipe:
             "feedback": dict(self.feedback),
             "parameterize": dict(self.parameterize),
             "compose": dict(self.compose),
+            **({"start": dict(self.start)} if self.start is not None else {}),
         }
 
 
@@ -118,6 +122,7 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         "feedback",
         "parameterize",
         "compose",
+        "start",
     }
     if unknown:
         raise InputError(p, f"unknown recipe keys {sorted(unknown)}")
@@ -140,6 +145,9 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         SamconConfig.from_dict(samcon)
     except (TypeError, ValueError) as e:
         raise InputError(p, f"samcon: {e}") from None
+    start = doc.get("start")
+    if start is not None and not isinstance(start, dict):
+        raise InputError(p, "'start' must be a mapping such as {source: run, speed: 3.0}")
     return Recipe(
         skill=doc["skill"],
         clip=doc["clip"],
@@ -150,6 +158,7 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         feedback=dict(doc.get("feedback") or {}),
         parameterize=dict(doc.get("parameterize") or {}),
         compose=dict(doc.get("compose") or {}),
+        start=None if start is None else dict(start),
         path=p,
     )
 

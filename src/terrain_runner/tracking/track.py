@@ -145,7 +145,10 @@ def track(
     course = course or recipe.course
     model = scene_model(course)
     ref = build_reference(clip, fragment_duration=cfg.fragment_duration, dt=model.opt.timestep)
-    samcon = Samcon(model, ref, cfg, out_dir=folder)
+    start_state, start_info = None, None
+    if recipe.start is not None:  # the run's own state at the switch (§5's second round)
+        start_state, start_info = handover_start_state(recipe, folder, model, ref)
+    samcon = Samcon(model, ref, cfg, out_dir=folder, start_state=start_state)
     if fresh and samcon.checkpoint_path().is_file():
         samcon.checkpoint_path().unlink()
     resumed = samcon.load_checkpoint()
@@ -217,12 +220,30 @@ def track(
             "command": f"terrain-runner track {recipe.skill}",
             "passes": samcon.history,
             "cycle_fragments": kc,
+            "start": start_info or {"from": "the clip's first frame"},
         },
         "metrics": metrics,
         "compute": compute,
     }
     artifact.write_stage(folder, "track", entry, skill=recipe.skill)
     return entry
+
+
+def handover_start_state(recipe: Recipe, folder: Path, model, ref) -> tuple[np.ndarray, dict]:
+    """The recipe's ``start``: the run family's state at the switch, carried to the
+    clip's first stance foot (:func:`~terrain_runner.compose.handover.handover_start`)."""
+    from terrain_runner.compose.handover import HandoverStart, handover_start
+    from terrain_runner.skills import SKILL_RULES
+
+    try:
+        cfg = HandoverStart.from_dict(recipe.start)
+    except (TypeError, ValueError) as e:
+        raise InputError(recipe.path, f"start: {e}") from None
+    rules = SKILL_RULES.get(recipe.skill)
+    if rules is None or rules.cyclic:
+        raise InputError(recipe.path, "start: only a clearing skill starts from the run's state")
+    onto_ledge = rules.starts_on_obstacle
+    return handover_start(folder, model, ref.qpos[0], ref.qvel[0], cfg, onto_ledge=onto_ledge)
 
 
 def _sha256(path: str) -> str | None:
