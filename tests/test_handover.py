@@ -126,3 +126,27 @@ def test_a_skill_without_a_family_clears_only_its_own_height(tmp_path):
     assert sk.held == (h0, h0) and sk.holds(h0) and not sk.holds(h0 + 0.05)
     np.testing.assert_array_equal(sk.z(h0 + 0.1), sk.family.zero())
     assert ClearingSkill(REPO / "skills" / "jump", None).parameterized
+
+
+def test_the_runners_task_check_measures_the_reference_in_its_own_world():
+    """On a course, the clearing reference keeps its own world's x: its end height above
+    the ground is measured over its own obstacle, as the skill's own harness does, not
+    over the course's ground at that x (which put the jump's reference end 0.31 m
+    higher and failed upright landings as "not upright at end")."""
+    from terrain_runner.compose.runner import ClearingSkill
+    from terrain_runner.feedback.clearing import ClearingTask
+    from terrain_runner.world.build import compile_scene
+    from terrain_runner.world.course import single_obstacle_course
+
+    folder = REPO / "skills" / "jump"
+    own = ClearingSkill(folder, None)
+    h = own.family.h0
+    ctl_own, _ = own.family.controller(h, own.z(h), None)
+    expect = ClearingTask("jump", ctl_own.loop).ref_end_height
+    scene = compile_scene(single_obstacle_course("jump", h, x=40.0))
+    sk = ClearingSkill(folder, scene)
+    ctl, _ = sk.family.controller(h, sk.z(h), None)
+    naive = ClearingTask("jump", ctl.loop).ref_end_height
+    fixed = ClearingTask("jump", ctl.loop, ref_obstacle=sk.own_obstacle(h)).ref_end_height
+    assert fixed == pytest.approx(expect, abs=1e-9)
+    assert naive == pytest.approx(expect + h, abs=1e-6)  # the course's floor under x ≈ 3.6 m

@@ -182,6 +182,15 @@ class ClearingSkill:
             return None
         return bool(self.held) and self.held[0] - 1e-9 <= h <= self.held[1] + 1e-9
 
+    def own_obstacle(self, h: float):
+        """The obstacle of the skill's own world for its member at height ``h``: where its
+        reference's end height above the ground is measured (:class:`ClearingTask`). The
+        reference keeps the x of its own world, not the course's."""
+        from terrain_runner.feedback.clearing import obstacle
+
+        own = obstacle(self.family.base_model)
+        return None if own is None else dataclasses.replace(own, top=float(h))
+
     def z(self, h: float) -> np.ndarray:
         return self.family.clip(self._model(h)[0])
 
@@ -444,7 +453,10 @@ class CourseRunner:
                 st = ctl.run(state[None], ctl.loop.ref.K, record_steps=True)
                 n, fell = record(st, f"clear {ob.skill}")
                 # the skill's own task check, on this obstacle and its ground
-                task = ClearingTask(ob.skill, ctl.loop, geom=self._geoms[nxt][0])
+                task = ClearingTask(
+                    ob.skill, ctl.loop, geom=self._geoms[nxt][0],
+                    ref_obstacle=sk.own_obstacle(ob.height),
+                )  # fmt: skip
                 ok, det = task.check(st.episode())
                 pending.task_check = {k: bool(v[0]) for k, v in det.items()}
                 steps_log.append({

@@ -102,9 +102,13 @@ class ClearingTask:
         w_pose: float = 1.0,
         w_action: float = 1.0,
         geom: int | None = None,
+        ref_obstacle: Obstacle | None = None,
     ):
         """``geom``: the obstacle's geom on a course with several (default: the first);
-        heights count from ``loop.level``, the ground the skill's own world had at 0."""
+        heights count from ``loop.level``, the ground the skill's own world had at 0.
+        ``ref_obstacle``: the obstacle of the reference's own world, at z = 0 ground,
+        where the reference's end height above its ground is measured; None: this
+        scene's. On a course the reference's x is not the course's (the runner)."""
         self.skill = skill
         self.criteria = task_for(skill)  # the skill's task criteria
         self.loop = loop
@@ -115,7 +119,12 @@ class ClearingTask:
         end = ref.states[-1][None]
         self.ref_end = loop.sense(end, ref.stance[-1:], None)
         _, q, _ = split_state(self.model, end)
-        self.ref_end_height = float(q[0, 2] - self._ground(q[0, 0]))
+        if ref_obstacle is None:
+            ground = self._ground(q[0, 0])
+        else:
+            o = ref_obstacle
+            ground = ground_under(SKILL_RULES[skill], q[0, 0], x0=o.x0, x1=o.x1, top=o.top)
+        self.ref_end_height = float(q[0, 2] - ground)
         self.ref_end_tilt = quat.to_rotvec(self._tilt(q[:, 3:7]))[0]
 
     def _ground(self, x: float | np.ndarray) -> np.ndarray:
