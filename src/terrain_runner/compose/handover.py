@@ -116,10 +116,10 @@ def run_switch_states(run, cfg: HandoverStart) -> tuple[np.ndarray, int, object]
     else:
         starts = run.noisy_starts(cfg.starts, np.random.default_rng(cfg.seed))
     g = switch_fragment(run.K, run.ref.stance, STANCES[cfg.stance], cfg.cycles)
-    st, _ = run.run(theta, z, starts, cfg.cycles)
+    ctl = run.controller(theta, z)  # as the runner runs it: the law under its foresight
+    st = ctl.run(run.start_states(z, starts), cfg.cycles * run.K)
     states = st.boundary_states[:, g]
     up = st.survived & np.isfinite(states).all(1)
-    ctl = run.controller(theta, z)
     return states[up], g, ctl.loop
 
 
@@ -171,7 +171,6 @@ def handover_start(
     dn = np.linalg.norm(d, axis=1)
     info = {
         "start": cfg.to_dict(),
-        "run_folder": str(cfg.source),
         "switch_fragment": int(g),
         "runs_up": int(len(states)),
         "picked": int(i),
