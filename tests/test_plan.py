@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from terrain_runner.plan import StepLengthModel, estimate_steps, plan_speeds
+from terrain_runner.plan import StepLengthModel, estimate_steps, plan_on_stance, plan_speeds
 
 MODEL = StepLengthModel(0.2, 0.17)
 
@@ -42,6 +42,25 @@ def test_unbounded_plan_is_the_minimum_of_eq15(D, v0, v_in, w_u, w_v):
     assert plan.cost == pytest.approx(ref.fun, abs=1e-7)
     np.testing.assert_allclose(plan.speeds[:-1], ref.x, atol=1e-4)
     assert plan.u == pytest.approx(D - MODEL(plan.speeds).sum())
+
+
+def test_held_steps_are_the_entry_speed_and_the_rest_minimize_eq15():
+    D, v0, v_in, hold = 14.0, 3.0, 3.4, 3
+    plan = plan_speeds(D, v0, u_h=1.5, v_in=v_in, model=MODEL, w_u=5.0, w_v=0.5, hold=hold)
+    np.testing.assert_array_equal(plan.speeds[-hold:], v_in)
+    m = plan.n - hold
+
+    def held(x):
+        return objective(np.append(x, np.full(hold - 1, v_in)), D, v0, 1.5, v_in, 5.0, 0.5)
+
+    ref = minimize(held, np.full(m, v0), method="BFGS", options={"gtol": 1e-10})
+    assert plan.cost == pytest.approx(ref.fun, abs=1e-7)
+    np.testing.assert_allclose(plan.speeds[:m], ref.x, atol=1e-4)
+    # more held steps than planned: every step at v_in
+    short = plan_speeds(D, v0, u_h=1.5, v_in=v_in, model=MODEL, n=2, hold=5)
+    np.testing.assert_array_equal(short.speeds, [v_in, v_in])
+    with pytest.raises(ValueError, match="hold must be at least 1"):
+        plan_speeds(D, v0, u_h=1.5, v_in=v_in, model=MODEL, hold=0)
 
 
 def test_exact_distance_at_constant_speed_needs_no_change():
@@ -126,3 +145,25 @@ def test_direction_tracking_rejects_bad_limits():
 
     with pytest.raises(ValueError, match="lookahead"):
         turn_for_step((0, 0), 0.0, ApproachLine((5.0, 0.0), 0.0), max_turn=0.1, lookahead=0)
+
+
+def test_plan_on_stance_looks_both_ways_for_the_right_parity():
+    """At the lower speed bound the run cannot shorten its steps: when n0 steps
+    overshoot the spot, the plan must take two fewer, faster steps."""
+    strides = StepLengthModel(0.25, 0.55)  # about the stride run family's fit
+    v, bounds, u_h = 3.0, (3.0, 4.5), 1.5
+    n0 = 10
+    D = u_h + n0 * float(strides(v)) - 0.6  # n0 steps at 3.0 m/s end 0.6 m too close
+    assert estimate_steps(D, u_h, v, v, strides) == n0
+    kw = dict(u_h=u_h, v_in=v, model=strides, bounds=bounds, w_u=1.0, w_v=0.2)
+
+    def even(n):
+        return n % 2 == 0
+
+    plan = plan_on_stance(D, v, admits=even, **kw)
+    assert plan.n == n0 - 2 and plan.speeds.max() > v + 0.5
+    assert abs(plan.u - u_h) < 0.2
+    # the candidates of the old window (n0 - 1 ... n0 + 2) keep n0 and miss by 0.6 m
+    narrow = min((plan_speeds(D, v, n=n, **kw) for n in (n0, n0 + 2)), key=lambda p: p.cost)
+    assert narrow.n == n0 and narrow.u < u_h - 0.5
+    assert plan_on_stance(D, v, admits=lambda n: False, **kw) is None

@@ -70,7 +70,16 @@ class RunnerConfig:
         of the course at the run family's slowest speed.
       success_height_m: a cleared obstacle leaves the pelvis at least this high
         above the ground under it.
-      w_speed: Eq. 15's w_i, the weight of a step's speed change (w_u = 1).
+      w_speed: Eq. 15's w_i, the weight of a step's speed change (w_u = 1). With 1 a
+        0.6 m miss can cost less than the speed change that avoids it. On the jump
+        re-tracked from the run (the §7 test every 1 m, 71 starts), 0.2 cut the 95th
+        percentile of the take-off error from 0.44 to 0.34 m (median 0.11 m both),
+        but held 58 jumps against 61: its wider arrival speeds (3.0-3.5 m/s) fell
+        5 times in transOut against 1. So 1 stays (``python
+        scripts/compose/planner_sweep.py``, ``docs/composition.md``).
+      hold_steps: the last steps of a plan held at the entry speed v_in (Eq. 15 holds
+        the last one). Holding 2 missed by 0.24 m (w_speed 0.2, the sweep above): the
+        earlier steps' larger changes carry over into the held ones.
       step_memory: if > 0, the planner's step-length model l(v) is corrected by the
         mean error of this many of the last run steps' measured lengths (stance foot
         to stance foot). Off by default: on the jump placed at d = 30, 40, ... 100 m
@@ -88,6 +97,7 @@ class RunnerConfig:
     success_height_m: float = 0.6
     step_memory: int = 0
     w_speed: float = 1.0
+    hold_steps: int = 1
     threads: int = 1
 
 
@@ -277,7 +287,7 @@ class CourseRunner:
 
     def _plan(self, foot, v0, g, i, heading):
         """Eq. 15 at a step boundary: (speed plan, u_h, v_h) for obstacle ``i``."""
-        from terrain_runner.plan.speed import estimate_steps, plan_speeds
+        from terrain_runner.plan.speed import plan_on_stance
 
         ob = self.course.obstacles[i]
         sk = self.skill(ob.skill)
@@ -291,17 +301,12 @@ class CourseRunner:
         D = ob.x - foot[0]
         half = self.run.K // 2
         model = dataclasses.replace(self.step_model, b=self.step_model.b + self._bias)
-        n0 = estimate_steps(D, u_h, v0, v_in, model)
-        best = None
-        for n in (n0 - 1, n0, n0 + 1, n0 + 2):
-            if n < 1 or int(self.run.ref.stance[(g + n * half) % self.run.K]) != sk.stance0:
-                continue  # the maneuver must start on its own stance foot
-            p = plan_speeds(
-                D, v0, u_h=u_h, v_in=v_in, model=model, n=n, bounds=self.speed_bounds,
-                w_v=self.cfg.w_speed,
-            )  # fmt: skip
-            if best is None or p.cost < best.cost:
-                best = p
+        K, stance = self.run.K, self.run.ref.stance
+        best = plan_on_stance(
+            D, v0, u_h=u_h, v_in=v_in, model=model, bounds=self.speed_bounds,
+            w_v=self.cfg.w_speed, hold=self.cfg.hold_steps,
+            admits=lambda n: int(stance[(g + n * half) % K]) == sk.stance0,
+        )  # fmt: skip
         return best, u_h, v_h
 
     @staticmethod

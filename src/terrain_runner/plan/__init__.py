@@ -2,13 +2,20 @@
 direction tracking for a perpendicular approach."""
 
 from terrain_runner.plan.direction import ApproachLine, turn_for_step
-from terrain_runner.plan.speed import SpeedPlan, StepLengthModel, estimate_steps, plan_speeds
+from terrain_runner.plan.speed import (
+    SpeedPlan,
+    StepLengthModel,
+    estimate_steps,
+    plan_on_stance,
+    plan_speeds,
+)
 
 __all__ = [
     "ApproachLine",
     "SpeedPlan",
     "StepLengthModel",
     "estimate_steps",
+    "plan_on_stance",
     "plan_speeds",
     "turn_for_step",
 ]

@@ -110,6 +110,7 @@ def plan_speeds(
     w_v: float | np.ndarray = 1.0,
     n: int | None = None,
     bounds: tuple[float, float] | None = None,
+    hold: int = 1,
 ) -> SpeedPlan:
     """Solve Eq. 15 for the desired speeds of the next n steps.
 
@@ -123,6 +124,9 @@ def plan_speeds(
       w_v: weight(s) w_i of the speed changes, a scalar or ``(n,)``.
       n: steps to plan; estimated by :func:`estimate_steps` when None.
       bounds: (v_min, v_max), the speeds the run family covers; None for none.
+      hold: the last ``hold`` steps are held at v_in (Eq. 15 holds v_n alone, 1), so
+        that the clear starts from a settled run at its entry speed; the distance is
+        then made up by the earlier steps. Clamped to n.
     """
     for name, value in (("distance", distance), ("v0", v0), ("u_h", u_h), ("v_in", v_in)):
         if not np.isfinite(value):
@@ -136,18 +140,23 @@ def plan_speeds(
         raise ValueError("weights must be non-negative")
     if bounds is not None and not bounds[0] <= v_in <= bounds[1]:
         raise ValueError(f"entry speed {v_in} lies outside the speed bounds {bounds}")
+    if hold < 1:
+        raise ValueError(f"hold must be at least 1 (v_n = v_in), got {hold}")
+    hold = min(hold, n)
 
-    # Unknowns x = v_1 … v_{n−1}; v_n = v_in. Every residual is linear in x:
+    # Unknowns x = v_1 … v_m, m = n − hold; v_{m+1} … v_n = v_in. Every residual is
+    # linear in x:
     #   sqrt(w_u)·(D − n·b − a·Σv − u_h)       distance
     #   sqrt(w_i)·(v_i − v_{i−1}) = (Δx + c)_i  speed changes, i = 1 … n
-    m = n - 1
+    m = n - hold
     diff = np.eye(n, m) - np.eye(n, m, k=-1)
     c = np.zeros(n)
     c[0] -= v0
-    c[-1] += v_in
+    c[m] += v_in
     sw = np.sqrt(w)
     A = np.vstack([-np.sqrt(w_u) * model.a * np.ones((1, m)), sw[:, None] * diff])
-    y = np.concatenate([[-np.sqrt(w_u) * (distance - n * model.b - model.a * v_in - u_h)], -sw * c])
+    rest = distance - n * model.b - model.a * v_in * hold - u_h
+    y = np.concatenate([[-np.sqrt(w_u) * rest], -sw * c])
     if m == 0:
         x = np.zeros(0)
     elif bounds is None:
@@ -156,7 +165,45 @@ def plan_speeds(
         from scipy.optimize import lsq_linear
 
         x = lsq_linear(A, y, bounds=bounds, method="bvls").x
-    speeds = np.append(x, v_in)
+    speeds = np.append(x, np.full(hold, v_in))
     resid = A @ x - y
     u = float(distance - model(speeds).sum())
     return SpeedPlan(speeds=speeds, n=n, u=u, cost=float(resid @ resid))
+
+
+def plan_on_stance(
+    distance: float,
+    v0: float,
+    *,
+    u_h: float,
+    v_in: float,
+    model: StepLengthModel,
+    admits,
+    spread: int = 2,
+    **kw,
+) -> SpeedPlan | None:
+    """The cheapest Eq. 15 plan over the step counts that end on the maneuver's stance.
+
+    The maneuver must start on its own stance foot, so only every other n is
+    admissible. The candidates are n0 − ``spread`` … n0 + ``spread`` around
+    :func:`estimate_steps`' n0: with ``spread`` 2, two counts of each parity, one
+    with fewer (faster) steps and one with more (slower) ones. (With n0 − 1 … n0 + 2
+    alone, an admissible n0 left only n0 and n0 + 2: a run at the lower speed
+    bound could not take the faster, shorter plan, and missed its spot by up to
+    0.6 m.)
+
+    Args:
+      admits: ``admits(n) -> bool``, whether n steps end on the right stance.
+      spread: how far from n0 to look.
+      **kw: passed to :func:`plan_speeds` (weights, bounds, hold).
+    Returns None when no candidate is admissible.
+    """
+    n0 = estimate_steps(distance, u_h, v0, v_in, model)
+    best = None
+    for n in range(n0 - spread, n0 + spread + 1):
+        if n < 1 or not admits(n):
+            continue
+        p = plan_speeds(distance, v0, u_h=u_h, v_in=v_in, model=model, n=n, **kw)
+        if best is None or p.cost < best.cost:
+            best = p
+    return best
