@@ -173,6 +173,17 @@ def test_runner_meets_the_first_obstacle_on_its_first_stance_and_reports_it():
     assert first.handover_out_sigma == pytest.approx(out[0]["deviation"], abs=1e-3)
     clear = [s for s in rep.steps if s["phase"] == "clear"]
     assert clear and clear[0]["stance"] == sk.stance0
+    # the clear samples harder only where the take-off missed its spot; the transOut
+    # and the next recovery_steps run steps sample harder after every clear
+    cfg = runner.cfg
+    miss = abs(first.actual_takeoff_distance - first.planned_takeoff_distance)
+    assert first.escalated == (miss > cfg.escalate_error_m)
+    assert clear[0]["sampling"] == ("escalated" if first.escalated else "recipe")
+    phases_of = [s["phase"] for s in rep.steps]
+    i = phases_of.index("transOut")
+    after = rep.steps[i : i + 1 + cfg.recovery_steps]
+    assert all(s["sampling"] == "escalated" for s in after if s["phase"] in ("run", "transOut"))
+    assert all(s["sampling"] == "recipe" for s in rep.steps[: phases_of.index("clear")])
     # the approach replanned every step, and the transIn step came right before the jump
     phases = [s["phase"] for s in rep.steps]
     assert phases.index("transIn") == phases.index("clear") - 1

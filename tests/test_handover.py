@@ -150,3 +150,25 @@ def test_the_runners_task_check_measures_the_reference_in_its_own_world():
     fixed = ClearingTask("jump", ctl.loop, ref_obstacle=sk.own_obstacle(h)).ref_end_height
     assert fixed == pytest.approx(expect, abs=1e-9)
     assert naive == pytest.approx(expect + h, abs=1e-6)  # the course's floor under x ≈ 3.6 m
+
+
+def test_a_ledge_start_keeps_the_runs_height_above_its_ground(tmp_path):
+    """On a ledge the run's state is raised by the ledge's height, not set to the clip's
+    root height: it keeps its own height above the ground it runs on."""
+    from terrain_runner.compose.handover import handover_start
+    from terrain_runner.parameterize.train import load_family
+    from terrain_runner.sim.simulation import split_state
+
+    (tmp_path / "run").symlink_to(REPO / "skills" / "run")
+    folder = tmp_path / "drop-roll"
+    folder.mkdir()
+    run = load_family(REPO / "skills" / "run", nthread=1)
+    _, q0, v0 = split_state(run.model, np.asarray(run.ref.start_state, float)[None])
+    cfg = HandoverStart(speed=3.5, stance="right", cycles=1, starts=2)
+    flat, info = handover_start(folder, run.model, q0[0], v0[0], cfg)
+    lifted = q0[0].copy()
+    lifted[2] += 0.9  # the clip starts on a 0.9 m ledge
+    ledge, info_l = handover_start(folder, run.model, lifted, v0[0], cfg, ground=0.9)
+    assert info["ground_m"] == 0.0 and info_l["ground_m"] == 0.9
+    assert ledge[3] - flat[3] == pytest.approx(0.9)
+    np.testing.assert_allclose(ledge[4:], flat[4:])  # the same state otherwise

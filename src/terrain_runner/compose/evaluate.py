@@ -64,6 +64,7 @@ def robustness_start(skill: str, height: float, d: float, skills_dir: str, threa
         "actual_takeoff_speed": o["actual_takeoff_speed"],
         "handover_in_sigma": o["handover_in_sigma"],
         "handover_out_sigma": o["handover_out_sigma"],
+        "escalated": o["escalated"],
         "realtime_factor": rep.realtime_factor,
         "fall": rep.to_dict()["fall"],
     }  # fmt: skip

@@ -133,12 +133,15 @@ def stance_ankle(loop, state: np.ndarray, stance: int) -> np.ndarray:
 
 def handover_start(
     folder: Path, model, qpos0: np.ndarray, qvel0: np.ndarray, cfg: HandoverStart, *,
-    onto_ledge: bool = False,
+    ground: float = 0.0,
 ) -> tuple[np.ndarray, dict]:  # fmt: skip
     """The state a clearing skill's reference starts from (module docstring), for the
     skill in ``folder`` whose clip starts at ``qpos0``, ``qvel0`` in ``model`` (its
-    tracking scene): ``(state, provenance)``. ``onto_ledge``: the clip starts on a
-    ledge, so the state is raised to the clip's root height."""
+    tracking scene): ``(state, provenance)``. ``ground``: the height of the ground the
+    clip starts on (a ledge's top); the run's state, run on flat ground, is raised by
+    it and keeps its own height above its stance foot's ground, as the runner hands it
+    over on the ledge. (Set to the clip's root height instead, the drop-roll's start
+    stood 5 cm lower than the run stands, its stance foot in the ledge.)"""
     from terrain_runner.errors import InputError
     from terrain_runner.feedback.distill import deviations
     from terrain_runner.parameterize.train import load_family
@@ -166,8 +169,7 @@ def handover_start(
     _, q, v = split_state(run.model, s[None])
     q, v = q[0].copy(), v[0].copy()
     q[:2] += shift
-    if onto_ledge:
-        q[2] = qpos0[2]
+    q[2] += ground
     dn = np.linalg.norm(d, axis=1)
     info = {
         "start": cfg.to_dict(),
@@ -180,6 +182,7 @@ def handover_start(
         },
         "run_deviation_sigma_median": float(np.median(dn)),
         "shift_m": [round(float(x), 4) for x in shift],
+        "ground_m": float(ground),
         "speed_mps": float(v[0]),
         "clip_speed_mps": float(qvel0[0]),
     }

@@ -52,6 +52,8 @@ class ObstacleReport:
         The clearing skill's own noisy starts lie about 2 σ out.
       handover_out_sigma: the clear's end state's deviation from the run reference
         at the fragment where the run takes over (the best match; σ of the run's law).
+      escalated: the clear ran under the runner's escalated sampling, its take-off
+        off the planned spot by more than ``RunnerConfig.escalate_error_m``.
     """
 
     index: int
@@ -69,6 +71,7 @@ class ObstacleReport:
     task_check: dict = field(default_factory=dict)
     handover_in_sigma: float | None = None
     handover_out_sigma: float | None = None
+    escalated: bool = False
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -15,9 +15,12 @@ every obstacle in it) through the phases of :mod:`~terrain_runner.compose.machin
   foresight looking into the clearing reference (§5.3, :mod:`.blend`);
 - **clear**: the clearing family's member at the obstacle's height (its law
   under its recipe's foresight), from the state the run left, with its heights
-  counted from the obstacle's ground (:attr:`ClosedLoop.level`);
+  counted from the obstacle's ground (:attr:`ClosedLoop.level`). Where the
+  take-off missed its planned spot by more than ``escalate_error_m``, the law runs
+  under the escalated sampling (:data:`ESCALATED`) instead;
 - **transOut**: the run family again, from the run reference's fragment whose
-  state the clearing's end state matches best, up to the next step boundary.
+  state the clearing's end state matches best, up to the next step boundary; it
+  and the next ``recovery_steps`` run steps sample as :data:`ESCALATED` does.
 
 What is not built: the composition's own learned controllers (θ_in, M'_θin,
 M'_h, S_θout of §5.1-5.2, Eq. 14) and the reference blending of §5.3. Every
@@ -40,6 +43,7 @@ import numpy as np
 
 from terrain_runner.compose.machine import FINAL, Phase, View, next_phase
 from terrain_runner.compose.report import CourseReport, ObstacleReport
+from terrain_runner.feedback.foresight import ForesightConfig
 from terrain_runner.world.course import Course
 
 #: Speeds the runner asks of the run family are rounded to this (m/s): each
@@ -53,6 +57,14 @@ TURN_QUANTUM = 0.5
 MIN_RUN_SPEED = 2.75
 #: A transIn learned at height h serves obstacles within this much of h (m).
 TRANSITION_REACH = 0.05
+#: The sampling the runner escalates to where a learned law is off its training states
+#: (:class:`RunnerConfig`): 32 candidates, σ 0.3 rad, 4 fragments of look-ahead, always
+#: sampled. From the run's states at the switch, the re-tracked jump cleared 12 of 12
+#: with its take-off 0.4 m nearer the riser than planned, against 5 of 12 under its
+#: recipe's foresight; the run took over 6 of 7 of the re-tracked drop-roll's ends for
+#: 3 cycles, against 1 of 7 (``scripts/compose/placement_ceiling.py``,
+#: ``scripts/compose/transout_probe.py``, ``docs/composition.md``).
+ESCALATED = ForesightConfig(samples=32, sigma=0.3, lookahead=4, accept=None, seed=0)
 
 
 @dataclass(frozen=True)
@@ -88,6 +100,17 @@ class RunnerConfig:
         (``python scripts/compose/takeoff_error.py``).
       threads: simulation threads of the foresight's candidates (the batched rollout's
         ``nthread``); results are the same for every count.
+      escalate_error_m: where the take-off lands farther than this from the planned
+        spot (m), the clear runs under ``clear_foresight`` instead of its recipe's; None:
+        never. The clearing law was learned from its spot: from 0.2 m off it the
+        re-tracked jump still cleared 12 of 12 under its recipe's foresight, from 0.4 m
+        nearer 5 of 12.
+      clear_foresight: that escalated sampling of the clear.
+      recovery_steps: after a clear, the transOut segment and this many run steps more
+        run under ``recovery_foresight`` instead of the run's recipe's (0: never): the
+        clear hands back a state 5-10 σ from the run, where its own noisy starts are
+        about 2 σ.
+      recovery_foresight: that escalated sampling of the run.
     """
 
     skills_dir: Path = Path("skills")
@@ -99,6 +122,10 @@ class RunnerConfig:
     w_speed: float = 1.0
     hold_steps: int = 1
     threads: int = 1
+    escalate_error_m: float | None = 0.25
+    clear_foresight: ForesightConfig = ESCALATED
+    recovery_steps: int = 4
+    recovery_foresight: ForesightConfig = ESCALATED
 
 
 @dataclass
@@ -264,16 +291,19 @@ class CourseRunner:
         return (q[0] + c * dx - s * dy, q[1] + s * dx + c * dy), float(sens.com_vel[0, 0])
 
     # ---- the phases ------------------------------------------------------------
-    def _run_steps(self, state, g, theta, n_frag, level, heading, dz=None, into=None):
+    def _run_steps(
+        self, state, g, theta, n_frag, level, heading, dz=None, into=None, foresight=None
+    ):
         """The run family at θ for ``n_frag`` fragments from global fragment ``g``; ``dz``:
         a learned transIn's change of the step's α, β and â (:mod:`.transition`);
-        ``into``: the clearing member's loop that a transIn step blends into."""
+        ``into``: the clearing member's loop that a transIn step blends into;
+        ``foresight``: the run's sampling (None: its recipe's)."""
         run = self.run
         theta = (_round(theta[0], TURN_QUANTUM), _round(theta[1], SPEED_QUANTUM))
         z = run.clip(self._run_model(np.array(theta))[0], theta)
         if dz is not None:
             z = offset_z(run, z, dz, theta)
-        ctl = run.controller(theta, z)
+        ctl = run.controller(theta, z, foresight)
         loop = ctl.loop
         loop.level = level
         loop.frame_heading = run._frame0 + heading - loop.heading_rate * g
@@ -356,6 +386,7 @@ class CourseRunner:
         last_step = None
         ahead = None  # (fragment, stance foot, plan) made at the end of the last phase
         clear_ctl = None  # the clearing controller the transIn step blended into
+        recover = 0  # run steps left under the recovery foresight after a clear
         self._bias = 0.0
 
         where = state[1:3].copy()
@@ -418,8 +449,11 @@ class CourseRunner:
                     )
                     if t is None or bool(t.get("blend", True)):
                         into = clear_ctl.loop
+                fs = None
+                if phase is Phase.RUN and recover > 0:  # still recovering from a clear
+                    fs, recover = cfg.recovery_foresight, recover - 1
                 st, loop, theta = self._run_steps(
-                    state, g, (math.degrees(phi), v_step), half, level, heading, dz, into
+                    state, g, (math.degrees(phi), v_step), half, level, heading, dz, into, fs
                 )
                 v_cmd = theta[1]
                 n, fell = record(st, phase.value)
@@ -429,6 +463,7 @@ class CourseRunner:
                     "phase": phase.value, "t_s": round(t_sim, 4), "x_m": round(x0, 3),
                     "planned_steps": None if plan is None else plan.n,
                     "speed_mps": theta[1], "turn_deg": theta[0],
+                    "sampling": "recipe" if fs is None else "escalated",
                 })  # fmt: skip
                 g += half
                 if not fell:
@@ -449,7 +484,12 @@ class CourseRunner:
                 pending.actual_takeoff_distance = ob.x - foot[0]
                 pending.actual_takeoff_speed = v_now
                 ctl, clear_ctl = clear_ctl, None  # built for the transIn step
-                if ctl is None:
+                miss = pending.actual_takeoff_distance - u_h
+                if cfg.escalate_error_m is not None and abs(miss) > cfg.escalate_error_m:
+                    # off the spot the clearing law was learned from: sample harder
+                    ctl, _ = sk.family.controller(ob.height, z, cfg.clear_foresight)
+                    pending.escalated = True
+                elif ctl is None:
                     ctl, _ = sk.family.controller(ob.height, z, sk.foresight)
                 ctl.loop.level = self.clear_level(nxt)
                 pending.handover_in_sigma = float(
@@ -468,6 +508,7 @@ class CourseRunner:
                     "phase": "clear", "t_s": round(t_sim, 4), "x_m": round(x0, 3),
                     "skill": ob.skill, "height_m": ob.height,
                     "stance": int(run.ref.stance[g % K]),
+                    "sampling": "escalated" if pending.escalated else "recipe",
                 })  # fmt: skip
                 if not fell:
                     state = st.boundary_states[0, -1]
@@ -490,14 +531,17 @@ class CourseRunner:
                 )
                 if t is not None:  # the learned transOut segment (θ_out and its offsets)
                     v_out, dz = float(t["v_out"]), t["dz"]
+                fs = cfg.recovery_foresight if cfg.recovery_steps > 0 else None
                 st, loop, theta = self._run_steps(
-                    state, g, (0.0, v_out), n_frag, level, heading, dz
+                    state, g, (0.0, v_out), n_frag, level, heading, dz, foresight=fs
                 )  # fmt: skip
+                recover = cfg.recovery_steps
                 v_cmd = theta[1]
                 n, fell = record(st, "transOut")
                 steps_log.append({
                     "phase": "transOut", "t_s": round(t_sim, 4), "x_m": round(x0, 3),
                     "run_fragment": k, "deviation": round(float(d[k]), 3),
+                    "sampling": "recipe" if fs is None else "escalated",
                 })  # fmt: skip
                 g += n_frag
                 if not fell:

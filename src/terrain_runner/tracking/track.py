@@ -242,8 +242,12 @@ def handover_start_state(recipe: Recipe, folder: Path, model, ref) -> tuple[np.n
     rules = SKILL_RULES.get(recipe.skill)
     if rules is None or rules.cyclic:
         raise InputError(recipe.path, "start: only a clearing skill starts from the run's state")
-    onto_ledge = rules.starts_on_obstacle
-    return handover_start(folder, model, ref.qpos[0], ref.qvel[0], cfg, onto_ledge=onto_ledge)
+    ground = 0.0
+    if rules.starts_on_obstacle:  # the ground under the clip's first frame: the ledge
+        from terrain_runner.world.course import get_course
+
+        ground = float(get_course(recipe.course).ground_height(float(ref.qpos[0, 0])))
+    return handover_start(folder, model, ref.qpos[0], ref.qvel[0], cfg, ground=ground)
 
 
 def _sha256(path: str) -> str | None:
