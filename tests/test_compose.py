@@ -190,6 +190,16 @@ def test_runner_meets_the_first_obstacle_on_its_first_stance_and_reports_it():
     assert np.isfinite(cr.qpos).all() and len(cr.qpos) == round(rep.sim_seconds / cr.dt) + 1
 
 
+def test_recipe_sampling_never_escalates():
+    from terrain_runner.compose.runner import CourseRunner, RunnerConfig
+
+    cfg = RunnerConfig(escalate=False, escalate_error_m=0.0)  # would escalate every clear
+    rep = CourseRunner(get_course("default"), cfg).cross().report
+    assert any(s["phase"] == "clear" for s in rep.steps)
+    assert all(s["sampling"] == "recipe" for s in rep.steps if "sampling" in s)
+    assert not any(o.escalated for o in rep.obstacles)
+
+
 # ---- the transition learner ------------------------------------------------------
 class _Bowl:
     """A stand-in problem with the learner's interface: cost |x - 1|² per 'start'."""

@@ -108,6 +108,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="courses: folder of the skill folders (default: skills)",
     )
+    p.add_argument(
+        "--sampling",
+        choices=("escalated", "recipe"),
+        default="escalated",
+        help="compose, placement, courses: the runner's sampling; escalated (default) "
+        "samples harder where a take-off misses its spot and after each clear, recipe "
+        "runs every phase under its recipe's foresight",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     from terrain_runner import parallel
 

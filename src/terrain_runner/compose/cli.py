@@ -45,6 +45,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--height", type=even_size, default=360, help="frame height (default 360)")
     p.add_argument("--no-bench", action="store_true", help="skip the physics-only bench")
     p.add_argument(
+        "--sampling",
+        choices=("escalated", "recipe"),
+        default="escalated",
+        help="escalated (default): sample harder where a take-off misses its spot and "
+        "after each clear; recipe: every phase under its recipe's foresight",
+    )
+    p.add_argument(
         "--threads",
         type=int,
         default=1,
@@ -161,7 +168,10 @@ def run(args: argparse.Namespace) -> int:
     course = get_course(args.course)
     if args.threads < 1:
         raise InputError("--threads", f"expected at least 1 thread, got {args.threads}")
-    cfg = RunnerConfig(skills_dir=_skills_dir(args.skills_dir), threads=args.threads)
+    cfg = RunnerConfig(
+        skills_dir=_skills_dir(args.skills_dir), threads=args.threads,
+        escalate=args.sampling != "recipe",
+    )  # fmt: skip
     runner = CourseRunner(course, cfg)
     bar = tqdm(
         total=round(course.length, 1), unit="m", desc=f"run {course.name}",

@@ -46,13 +46,16 @@ def start_distances(step: float, lo: float = START_RANGE[0], hi: float = START_R
     return lo + step * np.arange(n)
 
 
-def robustness_start(skill: str, height: float, d: float, skills_dir: str, threads: int = 1):
+def robustness_start(
+    skill: str, height: float, d: float, skills_dir: str, threads: int = 1, escalate=True
+):
     """One start of the §7 test (a task of :func:`robustness`): the runner from x = 0 to
-    ``skill``'s obstacle of ``height`` at x = ``d``; its row of the report."""
+    ``skill``'s obstacle of ``height`` at x = ``d``; its row of the report. ``escalate``:
+    :attr:`RunnerConfig.escalate`."""
     from terrain_runner.compose.runner import CourseRunner, RunnerConfig
     from terrain_runner.world.course import single_obstacle_course
 
-    cfg = RunnerConfig(skills_dir=Path(skills_dir), threads=threads)
+    cfg = RunnerConfig(skills_dir=Path(skills_dir), threads=threads, escalate=escalate)
     rep = CourseRunner(single_obstacle_course(skill, height, x=float(d)), cfg).cross().report
     o = rep.obstacles[0].to_dict()
     return {
@@ -72,7 +75,7 @@ def robustness_start(skill: str, height: float, d: float, skills_dir: str, threa
 
 def robustness(
     skill: str, step: float, skills_dir: Path, *, height: float | None = None, engine=None,
-    progress: bool = False,
+    progress: bool = False, escalate: bool = True,
 ) -> dict:  # fmt: skip
     """The §7 robustness test of one clearing skill's composition (module docstring), at
     ``height`` (m; None: the skill's default, the height of its own clip); each start a
@@ -85,8 +88,10 @@ def robustness(
     t0, c0 = time.perf_counter(), time.process_time()
     ds = start_distances(step)
     tasks = [
-        {"skill": skill, "height": h, "d": float(d), "skills_dir": str(skills_dir)} for d in ds
-    ]
+        {"skill": skill, "height": h, "d": float(d), "skills_dir": str(skills_dir),
+         "escalate": escalate}
+        for d in ds
+    ]  # fmt: skip
     res = map_tasks(
         "terrain_runner.compose.evaluate:robustness_start", tasks, engine=engine,
         desc=f"compose {skill}", label=lambda i, t: f"{i} (d = {t['d']:g} m)", progress=progress,
@@ -97,6 +102,7 @@ def robustness(
     return {
         "skill": skill,
         "stage": "compose",
+        "sampling": "escalated" if escalate else "recipe",
         "height_m": h,
         "start_range_m": list(START_RANGE),
         "step_m": step,
@@ -123,7 +129,7 @@ PLACEMENT_APPROACHES = (8.0, 15.0, 30.0)
 
 def placement(
     skill: str, step: float, skills_dir: Path, *, height: float | None = None, engine=None,
-    span: float = 3.0, progress: bool = False,
+    span: float = 3.0, progress: bool = False, escalate: bool = True,
 ) -> dict:  # fmt: skip
     """How far the runner misses a planned take-off spot (module docstring): for each of
     :data:`PLACEMENT_APPROACHES` A, the obstacle at A, A + step, ... below A + span (3 m:
@@ -137,7 +143,8 @@ def placement(
     offsets = offsets[offsets < span - 1e-9]
     t0, c0 = time.perf_counter(), time.process_time()
     tasks = [
-        {"skill": skill, "height": h, "d": float(a + o), "skills_dir": str(skills_dir)}
+        {"skill": skill, "height": h, "d": float(a + o), "skills_dir": str(skills_dir),
+         "escalate": escalate}
         for a in PLACEMENT_APPROACHES
         for o in offsets
     ]
@@ -199,13 +206,14 @@ def _h0(folder: Path) -> float:
     return float(get_course(course).obstacles[0].height)
 
 
-def course_task(course: dict, skills_dir: str, threads: int = 1) -> dict:
+def course_task(course: dict, skills_dir: str, threads: int = 1, escalate=True) -> dict:
     """One random course crossed (a task of :func:`random_courses`): its row."""
     from terrain_runner.compose.runner import CourseRunner, RunnerConfig
     from terrain_runner.world.course import Course
 
     c = Course.from_dict(course)
-    rep = CourseRunner(c, RunnerConfig(skills_dir=Path(skills_dir), threads=threads)).cross()
+    cfg = RunnerConfig(skills_dir=Path(skills_dir), threads=threads, escalate=escalate)
+    rep = CourseRunner(c, cfg).cross()
     rep = rep.report
     first_fail = next((o for o in rep.obstacles if not o.success), None)
     return {
@@ -216,8 +224,9 @@ def course_task(course: dict, skills_dir: str, threads: int = 1) -> dict:
 
 
 def random_courses(
-    count: int, seed: int, skills_dir: Path, *, engine=None, progress: bool = False
-) -> dict:
+    count: int, seed: int, skills_dir: Path, *, engine=None, progress: bool = False,
+    escalate: bool = True,
+) -> dict:  # fmt: skip
     """N random courses, drawn here in order from ``seed``; each crossed as a task."""
     from terrain_runner.parallel import SERIAL, map_tasks
     from terrain_runner.world.course import random_course
@@ -227,7 +236,10 @@ def random_courses(
     rng = np.random.default_rng(seed)
     t0, c0 = time.perf_counter(), time.process_time()
     courses = [random_course(rng, ranges, name=f"random-{seed}-{k}") for k in range(count)]
-    tasks = [{"course": c.to_dict(), "skills_dir": str(skills_dir)} for c in courses]
+    tasks = [
+        {"course": c.to_dict(), "skills_dir": str(skills_dir), "escalate": escalate}
+        for c in courses
+    ]
     res = map_tasks(
         "terrain_runner.compose.evaluate:course_task", tasks, engine=engine or SERIAL,
         desc="courses", label=lambda i, t: f"{i} ({t['course']['name']})", progress=progress,
@@ -273,6 +285,11 @@ def _clearing_folder(args, stage: str) -> Path:
     return folder
 
 
+def escalate_of(args: argparse.Namespace) -> bool:
+    """``--sampling``: escalated (the runner's default) or recipe (:attr:`RunnerConfig.escalate`)."""
+    return getattr(args, "sampling", "escalated") != "recipe"
+
+
 def run_placement(args: argparse.Namespace) -> int:
     """``evaluate SKILL --stage placement``: the take-off placement table."""
     from terrain_runner.parallel import Engine
@@ -281,7 +298,7 @@ def run_placement(args: argparse.Namespace) -> int:
     step = 0.5 if args.step is None else args.step
     out = placement(
         folder.name, step, folder.parent, height=args.height, engine=Engine.from_args(args),
-        progress=not getattr(args, "quiet", False),
+        progress=not getattr(args, "quiet", False), escalate=escalate_of(args),
     )  # fmt: skip
     m = out["step_length_model"]
     print(
@@ -311,7 +328,7 @@ def run_compose(args: argparse.Namespace) -> int:
 
     out = robustness(
         skill, step, folder.parent, height=args.height, engine=Engine.from_args(args),
-        progress=not getattr(args, "quiet", False),
+        progress=not getattr(args, "quiet", False), escalate=escalate_of(args),
     )  # fmt: skip
     print(
         f"{skill} composed ({out['height_m']:g} m), {out['starts']} starts d in [30, 100] m every {step:g} m: "
@@ -340,7 +357,7 @@ def run_courses(args: argparse.Namespace) -> int:
     skills_dir = Path(args.skills_dir)
     out = random_courses(
         args.count, args.seed, skills_dir, engine=Engine.from_args(args),
-        progress=not getattr(args, "quiet", False),
+        progress=not getattr(args, "quiet", False), escalate=escalate_of(args),
     )  # fmt: skip
     print(
         f"{out['completed']}/{out['count']} random courses completed (seed {args.seed}): "

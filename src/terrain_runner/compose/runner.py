@@ -100,6 +100,8 @@ class RunnerConfig:
         (``python scripts/compose/takeoff_error.py``).
       threads: simulation threads of the foresight's candidates (the batched rollout's
         ``nthread``); results are the same for every count.
+      escalate: False runs every phase under its recipe's foresight: no escalated
+        sampling, whatever ``escalate_error_m`` and ``recovery_steps`` say.
       escalate_error_m: where the take-off lands farther than this from the planned
         spot (m), the clear runs under ``clear_foresight`` instead of its recipe's; None:
         never. The clearing law was learned from its spot: from 0.2 m off it the
@@ -122,6 +124,7 @@ class RunnerConfig:
     w_speed: float = 1.0
     hold_steps: int = 1
     threads: int = 1
+    escalate: bool = True
     escalate_error_m: float | None = 0.25
     clear_foresight: ForesightConfig = ESCALATED
     recovery_steps: int = 4
@@ -485,7 +488,8 @@ class CourseRunner:
                 pending.actual_takeoff_speed = v_now
                 ctl, clear_ctl = clear_ctl, None  # built for the transIn step
                 miss = pending.actual_takeoff_distance - u_h
-                if cfg.escalate_error_m is not None and abs(miss) > cfg.escalate_error_m:
+                limit = cfg.escalate_error_m if cfg.escalate else None
+                if limit is not None and abs(miss) > limit:
                     # off the spot the clearing law was learned from: sample harder
                     ctl, _ = sk.family.controller(ob.height, z, cfg.clear_foresight)
                     pending.escalated = True
@@ -531,11 +535,11 @@ class CourseRunner:
                 )
                 if t is not None:  # the learned transOut segment (θ_out and its offsets)
                     v_out, dz = float(t["v_out"]), t["dz"]
-                fs = cfg.recovery_foresight if cfg.recovery_steps > 0 else None
+                recover = cfg.recovery_steps if cfg.escalate else 0
+                fs = cfg.recovery_foresight if recover > 0 else None
                 st, loop, theta = self._run_steps(
                     state, g, (0.0, v_out), n_frag, level, heading, dz, foresight=fs
                 )  # fmt: skip
-                recover = cfg.recovery_steps
                 v_cmd = theta[1]
                 n, fell = record(st, "transOut")
                 steps_log.append({
