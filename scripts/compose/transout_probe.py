@@ -15,6 +15,7 @@ distances.
 """
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -62,10 +63,14 @@ for s in ends:
 print("match distances (σ):", " ".join(f"{d:.1f}" for _, d in match))
 for spec in specs:
     fs = None if spec == "recipe" else ForesightConfig.from_spec(spec)
-    held = 0
+    held, t0 = 0, time.process_time()
     for s, (k, _) in zip(ends, match, strict=True):
         ctl = run.controller(theta, zr, fs)
         ctl.loop.level = landing
         r = ctl.run(s[None], cycles * run.K, start_fragment=k)
         held += bool(r.survived[0])
-    print(f"run foresight {spec}: took over {held}/{len(ends)} clearing ends for {cycles} cycles")
+    print(
+        f"run foresight {spec}: took over {held}/{len(ends)} clearing ends for {cycles} cycles "
+        f"({time.process_time() - t0:.0f} core-s)",
+        flush=True,
+    )

@@ -58,13 +58,15 @@ MIN_RUN_SPEED = 2.75
 #: A transIn learned at height h serves obstacles within this much of h (m).
 TRANSITION_REACH = 0.05
 #: The sampling the runner escalates to where a learned law is off its training states
-#: (:class:`RunnerConfig`): 32 candidates, σ 0.3 rad, 4 fragments of look-ahead, always
-#: sampled. From the run's states at the switch, the re-tracked jump cleared 12 of 12
-#: with its take-off 0.4 m nearer the riser than planned, against 5 of 12 under its
-#: recipe's foresight; the run took over 6 of 7 of the re-tracked drop-roll's ends for
-#: 3 cycles, against 1 of 7 (``scripts/compose/placement_ceiling.py``,
+#: (:class:`RunnerConfig`): 32 candidates, σ 0.3 rad, 4 fragments of look-ahead, the
+#: law's own action kept where its look-ahead costs under 5. From the run's states at
+#: the switch, the re-tracked jump cleared 12 of 12 with its take-off 0.4 m nearer the
+#: riser than planned, against 5 of 12 under its recipe's foresight; the run took over
+#: 6 of 7 of the re-tracked drop-roll's ends for 3 cycles, against 1 of 7. Always
+#: sampling did as well at 2-3 times the cost; 16 candidates held the jump but only
+#: 3 of 7 ends (``scripts/compose/placement_ceiling.py``,
 #: ``scripts/compose/transout_probe.py``, ``docs/composition.md``).
-ESCALATED = ForesightConfig(samples=32, sigma=0.3, lookahead=4, accept=None, seed=0)
+ESCALATED = ForesightConfig(samples=32, sigma=0.3, lookahead=4, accept=5.0, seed=0)
 
 
 @dataclass(frozen=True)
