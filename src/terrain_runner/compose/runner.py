@@ -357,6 +357,7 @@ class CourseRunner:
     def cross(self, progress=None) -> Crossing:
         from terrain_runner.feedback.clearing import ClearingTask
         from terrain_runner.feedback.distill import deviations
+        from terrain_runner.feedback.foresight import ForesightController
         from terrain_runner.plan.direction import ApproachLine, turn_for_step
 
         t_wall = time.perf_counter()
@@ -491,12 +492,13 @@ class CourseRunner:
                 ctl, clear_ctl = clear_ctl, None  # built for the transIn step
                 miss = pending.actual_takeoff_distance - u_h
                 limit = cfg.escalate_error_m if cfg.escalate else None
-                if limit is not None and abs(miss) > limit:
-                    # off the spot the clearing law was learned from: sample harder
-                    ctl, _ = sk.family.controller(ob.height, z, cfg.clear_foresight)
-                    pending.escalated = True
-                elif ctl is None:
+                if ctl is None:
                     ctl, _ = sk.family.controller(ob.height, z, sk.foresight)
+                if limit is not None and abs(miss) > limit:
+                    # off the spot the clearing law was learned from: the same member
+                    # and law, sampled harder
+                    ctl = ForesightController(ctl.loop, ctl.policy, cfg.clear_foresight)
+                    pending.escalated = True
                 ctl.loop.level = self.clear_level(nxt)
                 pending.handover_in_sigma = float(
                     np.linalg.norm(deviations(ctl.loop, state[None], 0))
