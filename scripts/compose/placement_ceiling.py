@@ -46,10 +46,10 @@ h, z = fam.h0, fam.zero()
 stance = STANCES[cfg.stance]
 spot = stance_ankle(loop, np.asarray(fam.ref.start_state, float), stance)
 placed = np.array(states, float)
-for i, s in enumerate(placed):
+for s in placed:
     s[1:3] += spot - stance_ankle(loop, s, stance)
 if fam.rules.starts_on_obstacle:
-    placed[:, 3] += float(fam.ref.start_state[3]) - placed[:, 3]
+    placed[:, 3] = float(fam.ref.start_state[3])  # on the ledge, at the reference start's height
 
 for spec in specs:
     fs = fam.setup.foresight_config() if spec == "recipe" else ForesightConfig.from_spec(spec)
